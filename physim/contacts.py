@@ -1,0 +1,280 @@
+"""Contacts and Box2D 2.3's sequential-impulse solver (b2ContactSolver), for circles.
+
+Bodies have fixed rotation, so every angular term of Box2D's solver vanishes and a contact is
+its normal, its two accumulated impulses and its two effective masses. Walls are static boxes
+(b2PolygonShape, skin radius 0.01 m); a puck inside the arena always touches a wall on the
+face region, so a puck-wall manifold is a plane contact with the wall as body A.
+
+Layout as in ``physim.forces``: per-puck tuples of [B] arrays. Contact order (which matters
+for Gauss-Seidel when a puck has several contacts): the six puck-puck pairs in ``PAIRS``
+order, then puck 0..3 against walls bottom, top, left, right. Box2D orders contacts by its
+island search, which depends on creation history; this fixed order is a documented deviation.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+
+from physim.config import WorldConfig
+from physim.forces import EPS
+from physim.state import N_PUCKS, N_WALLS, PAIRS
+
+
+def walls(cfg: WorldConfig):
+    """[(nx, ny, offset)] per wall: the face plane n . p = offset, n pointing into the arena."""
+    x0, x1, y0, y1 = cfg.interior
+    return ((0.0, 1.0, y0), (0.0, -1.0, -y1), (1.0, 0.0, x0), (-1.0, 0.0, -x1))
+
+
+def wall_separation(cfg: WorldConfig, w: int, x, y):
+    """Distance from a point to wall w's face (the core box, without the skin): [B]."""
+    nx, ny, off = walls(cfg)[w]
+    return nx * x + ny * y - off
+
+
+class Contact(NamedTuple):
+    """One potential contact; ``a`` is None for a wall (static body A)."""
+
+    a: Optional[int]
+    b: int
+    wall: Optional[int]
+    active: jax.Array  # bool [B]: touching at the start of the frame
+    nx: jax.Array  # normal, from A to B
+    ny: jax.Array
+    normal_mass: jax.Array  # 0 where inactive, so inactive contacts never act
+    bias: jax.Array  # restitution velocity bias
+    ni: jax.Array  # accumulated normal impulse
+    ti: jax.Array  # accumulated tangent impulse
+
+
+def barrier(tree):
+    """``lax.optimization_barrier`` on a pytree of python lists (returned as lists)."""
+    leaves, tdef = jax.tree_util.tree_flatten(tree)
+    leaves = jax.lax.optimization_barrier(leaves)
+    return jax.tree_util.tree_unflatten(tdef, list(leaves))
+
+
+def touching(cfg: WorldConfig, px, py):
+    """Which contacts have a manifold point at these positions (b2CollideCircles/PolygonAndCircle).
+
+    Returns (pair [6 x [B] bool], wall [4 x 4 x [B] bool]).
+    """
+    rr = jnp.float32((2 * cfg.radius) ** 2)
+    pair = []
+    for i, j in PAIRS:
+        dx = px[j] - px[i]
+        dy = py[j] - py[i]
+        pair.append(dx * dx + dy * dy <= rr)
+    reach = jnp.float32(cfg.radius + cfg.polygon_radius)
+    wall = [[wall_separation(cfg, w, px[k], py[k]) <= reach for w in range(N_WALLS)]
+            for k in range(N_PUCKS)]
+    return pair, wall
+
+
+def build_contacts(cfg: WorldConfig, px, py, vx, vy, inv_mass, pair_touch, wall_touch,
+                   pair_imp, wall_imp, restitution_on=True):
+    """Initialise velocity constraints (InitializeVelocityConstraints) at positions px, py.
+
+    vx, vy: velocities after integration, before warm starting (Box2D computes the
+    restitution bias from these). pair_imp: 6 x (normal, tangent) [B]; wall_imp: 4 x 4 x (n, t).
+    """
+    thr = jnp.float32(cfg.velocity_threshold)
+    rest = jnp.float32(cfg.restitution)
+    contacts = []
+    for c, (i, j) in enumerate(PAIRS):
+        act = pair_touch[c]
+        dx = px[j] - px[i]
+        dy = py[j] - py[i]
+        d2 = dx * dx + dy * dy
+        ok = d2 > EPS * EPS
+        d = jnp.sqrt(jnp.where(ok, d2, 1.0))
+        nx = jnp.where(ok, dx / d, 1.0)
+        ny = jnp.where(ok, dy / d, 0.0)
+        k = inv_mass[i] + inv_mass[j]
+        nm = jnp.where(act, 1.0 / k, 0.0)
+        vrel = nx * (vx[j] - vx[i]) + ny * (vy[j] - vy[i])
+        bias = jnp.where(vrel < -thr, -rest * vrel, 0.0) if restitution_on else jnp.zeros_like(vrel)
+        ni = jnp.where(act, pair_imp[c][0], 0.0)
+        ti = jnp.where(act, pair_imp[c][1], 0.0)
+        contacts.append(Contact(i, j, None, act, nx, ny, nm, bias, ni, ti))
+    for k in range(N_PUCKS):
+        for w, (wnx, wny, _) in enumerate(walls(cfg)):
+            act = wall_touch[k][w]
+            nx = jnp.full_like(px[k], wnx)
+            ny = jnp.full_like(px[k], wny)
+            nm = jnp.where(act, 1.0 / inv_mass[k], 0.0)
+            vrel = wnx * vx[k] + wny * vy[k]
+            bias = jnp.where(vrel < -thr, -rest * vrel, 0.0)
+            ni = jnp.where(act, wall_imp[k][w][0], 0.0)
+            ti = jnp.where(act, wall_imp[k][w][1], 0.0)
+            contacts.append(Contact(None, k, w, act, nx, ny, nm, bias, ni, ti))
+    return contacts
+
+
+def _apply(c: Contact, vx, vy, inv_mass, px_imp, py_imp):
+    """vA -= mA P, vB += mB P (in place on the python lists vx, vy)."""
+    if c.a is not None:
+        vx[c.a] = vx[c.a] - inv_mass[c.a] * px_imp
+        vy[c.a] = vy[c.a] - inv_mass[c.a] * py_imp
+    vx[c.b] = vx[c.b] + inv_mass[c.b] * px_imp
+    vy[c.b] = vy[c.b] + inv_mass[c.b] * py_imp
+
+
+def _rel_vel(c: Contact, vx, vy):
+    if c.a is None:
+        return vx[c.b], vy[c.b]
+    return vx[c.b] - vx[c.a], vy[c.b] - vy[c.a]
+
+
+def warm_start(contacts, vx, vy, inv_mass):
+    """Apply the stored impulses (b2ContactSolver::WarmStart). Returns new (vx, vy) tuples."""
+    vx, vy = list(vx), list(vy)
+    for c in contacts:
+        tx, ty = c.ny, -c.nx
+        _apply(c, vx, vy, inv_mass, c.ni * c.nx + c.ti * tx, c.ni * c.ny + c.ti * ty)
+    return tuple(vx), tuple(vy)
+
+
+def _solve_contact(cfg: WorldConfig, c: Contact, vx, vy, inv_mass):
+    """One contact of one velocity iteration: friction first, then the normal.
+
+    Updates the python lists vx, vy in place and returns the contact with new impulses.
+    """
+    mu = jnp.float32(cfg.friction)
+    tx, ty = c.ny, -c.nx
+    dvx, dvy = _rel_vel(c, vx, vy)
+    vt = dvx * tx + dvy * ty
+    max_f = mu * c.ni
+    new_t = jnp.clip(c.ti - c.normal_mass * vt, -max_f, max_f)
+    lam = new_t - c.ti
+    _apply(c, vx, vy, inv_mass, lam * tx, lam * ty)
+    dvx, dvy = _rel_vel(c, vx, vy)
+    vn = dvx * c.nx + dvy * c.ny
+    new_n = jnp.maximum(c.ni - c.normal_mass * (vn - c.bias), 0.0)
+    lam = new_n - c.ni
+    _apply(c, vx, vy, inv_mass, lam * c.nx, lam * c.ny)
+    return c._replace(ni=new_n, ti=new_t)
+
+
+def _bodies(c: Contact):
+    return (c.b,) if c.a is None else (c.a, c.b)
+
+
+def when_any(active, fn, operands):
+    """``fn(operands)`` if any world of the batch has ``active``, else the operands unchanged.
+
+    Contacts are rare and the worlds of one batch block tend to collide together, so most
+    contacts are inactive in the whole block: this skips them. A real branch at top level;
+    under a user's vmap it becomes a select (correct, just no faster).
+    """
+    return jax.lax.cond(jnp.any(active), fn, lambda o: o, operands)
+
+
+def solve_velocity(cfg: WorldConfig, contacts, vx, vy, inv_mass, iterations: int):
+    """Sequential impulses over all contacts (b2ContactSolver::SolveVelocityConstraints).
+
+    Returns (vx, vy, contacts with accumulated impulses).
+    """
+    vx, vy = list(vx), list(vy)
+    contacts = list(contacts)
+    for _ in range(iterations):
+        for n, c in enumerate(contacts):
+            ids = _bodies(c)
+
+            def one(ops, c=c, ids=ids):
+                bx, by, ni, ti = ops
+                lx, ly = list(vx), list(vy)
+                for k, b in enumerate(ids):
+                    lx[b], ly[b] = bx[k], by[k]
+                c2 = _solve_contact(cfg, c._replace(ni=ni, ti=ti), lx, ly, inv_mass)
+                return ([lx[b] for b in ids], [ly[b] for b in ids], c2.ni, c2.ti)
+
+            bx, by, ni, ti = when_any(c.active, one,
+                                      ([vx[b] for b in ids], [vy[b] for b in ids], c.ni, c.ti))
+            for k, b in enumerate(ids):
+                vx[b], vy[b] = bx[k], by[k]
+            contacts[n] = c._replace(ni=ni, ti=ti)
+    return tuple(vx), tuple(vy), contacts
+
+
+def islands(pair_touch):
+    """Island label per puck: the lowest puck index connected through touching pairs. 4 x [B]."""
+    lab = [jnp.full(pair_touch[0].shape, k, jnp.int32) for k in range(N_PUCKS)]
+    for _ in range(N_PUCKS - 1):
+        for c, (i, j) in enumerate(PAIRS):
+            m = jnp.minimum(lab[i], lab[j])
+            lab[i] = jnp.where(pair_touch[c], m, lab[i])
+            lab[j] = jnp.where(pair_touch[c], m, lab[j])
+    return lab
+
+
+def _island_min(per_puck, lab):
+    """Minimum of per-puck values over each puck's island."""
+    out = []
+    for k in range(N_PUCKS):
+        m = per_puck[k]
+        for q in range(N_PUCKS):
+            if q != k:
+                m = jnp.where(lab[q] == lab[k], jnp.minimum(m, per_puck[q]), m)
+        out.append(m)
+    return out
+
+
+def solve_position(cfg: WorldConfig, px, py, inv_mass, pair_touch, wall_touch, iterations: int,
+                   baumgarte: float):
+    """Box2D's position solver (SolvePositionConstraints), per island with its early exit.
+
+    Every island iterates until the smallest separation it saw in an iteration is
+    >= -3 linear_slop, at most ``iterations`` times. Returns (px, py).
+    """
+    slop = jnp.float32(cfg.linear_slop)
+    beta = jnp.float32(baumgarte)
+    max_c = jnp.float32(cfg.max_linear_correction)
+    r2 = jnp.float32(2 * cfg.radius)
+    rw = jnp.float32(cfg.radius + cfg.polygon_radius)
+    lab = islands(pair_touch)
+    px, py = list(px), list(py)
+    done = [jnp.zeros(px[0].shape, bool) for _ in range(N_PUCKS)]
+
+    for _ in range(iterations):
+        min_sep = [jnp.zeros_like(px[0]) for _ in range(N_PUCKS)]
+        for c, (i, j) in enumerate(PAIRS):
+            act = pair_touch[c] & ~done[j]
+
+            def fix(ops, i=i, j=j, act=act):
+                xi, yi, xj, yj, ms_i, ms_j = ops
+                dx = xj - xi
+                dy = yj - yi
+                length = jnp.sqrt(dx * dx + dy * dy)
+                inv = jnp.where(length < EPS, 1.0, 1.0 / jnp.where(length < EPS, 1.0, length))
+                nx, ny = dx * inv, dy * inv  # b2Vec2::Normalize leaves a tiny vector as it is
+                sep = dx * nx + dy * ny - r2
+                corr = jnp.clip(beta * (sep + slop), -max_c, 0.0)
+                k = inv_mass[i] + inv_mass[j]
+                imp = jnp.where(act, -corr / k, 0.0)
+                s = jnp.where(act, sep, 0.0)
+                return (xi - inv_mass[i] * imp * nx, yi - inv_mass[i] * imp * ny,
+                        xj + inv_mass[j] * imp * nx, yj + inv_mass[j] * imp * ny,
+                        jnp.minimum(ms_i, s), jnp.minimum(ms_j, s))
+
+            px[i], py[i], px[j], py[j], min_sep[i], min_sep[j] = when_any(
+                act, fix, (px[i], py[i], px[j], py[j], min_sep[i], min_sep[j]))
+        for k in range(N_PUCKS):
+            for w, (wnx, wny, off) in enumerate(walls(cfg)):
+                act = wall_touch[k][w] & ~done[k]
+
+                def fix(ops, k=k, wnx=wnx, wny=wny, off=off, act=act):
+                    x, y, ms = ops
+                    sep = wnx * x + wny * y - off - rw
+                    corr = jnp.clip(beta * (sep + slop), -max_c, 0.0)
+                    imp = jnp.where(act, -corr / inv_mass[k], 0.0)
+                    return (x + inv_mass[k] * imp * wnx, y + inv_mass[k] * imp * wny,
+                            jnp.minimum(ms, jnp.where(act, sep, 0.0)))
+
+                px[k], py[k], min_sep[k] = when_any(act, fix, (px[k], py[k], min_sep[k]))
+        island_min = _island_min(min_sep, lab)
+        done = [done[k] | (island_min[k] >= -3.0 * slop) for k in range(N_PUCKS)]
+    return tuple(px), tuple(py)

@@ -1,0 +1,49 @@
+"""The world's dynamic state as a pytree."""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+N_PUCKS = 4
+PAIRS = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))  # puck-puck contacts, in solver order
+N_PAIRS = len(PAIRS)
+N_WALLS = 4  # bottom, top, left, right
+
+
+@struct.dataclass
+class PuckState:
+    """Positions and velocities of the four pucks, plus Box2D's warm-start impulses.
+
+    pos, vel:      [..., 4, 2] float32 (metres, metres per second).
+    pair_impulse:  [..., 6, 2] accumulated (normal, tangent) impulse of each puck-puck contact
+                   in ``PAIRS`` order, from the last frame; None means a fresh world (zeros).
+    wall_impulse:  [..., 4, 4, 2] the same for puck x wall (bottom, top, left, right).
+
+    ``PuckState(pos=..., vel=...)`` is a fresh world, as a new pybox2d world would be.
+    """
+
+    pos: jax.Array
+    vel: jax.Array
+    pair_impulse: Optional[jax.Array] = None
+    wall_impulse: Optional[jax.Array] = None
+
+    def with_solver_state(self) -> "PuckState":
+        """The same state with explicit zero impulses where they were None (for lax.scan carries)."""
+        batch = jnp.shape(self.pos)[:-2]
+        pair = self.pair_impulse
+        wall = self.wall_impulse
+        if pair is None:
+            pair = jnp.zeros(batch + (N_PAIRS, 2), jnp.float32)
+        if wall is None:
+            wall = jnp.zeros(batch + (N_PUCKS, N_WALLS, 2), jnp.float32)
+        return self.replace(pos=jnp.asarray(self.pos, jnp.float32),
+                            vel=jnp.asarray(self.vel, jnp.float32),
+                            pair_impulse=pair, wall_impulse=wall)
+
+    def fresh(self) -> "PuckState":
+        """The same positions and velocities in a new world (no warm-start impulses)."""
+        return PuckState(pos=self.pos, vel=self.vel)

@@ -1,0 +1,215 @@
+"""One Box2D 2.3 frame (b2World::Step) for batches of puck worlds, and rollouts.
+
+``step`` and ``rollout`` accept any leading batch axes on every argument (they broadcast
+against each other) and are also safe under ``jax.vmap``. Internally the batch is flattened
+to B worlds and laid out batch-minor, one [B] vector per puck and coordinate, so that XLA's
+loops run over worlds.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from physim import contacts as C
+from physim import toi
+from physim.config import WorldConfig
+from physim.forces import cursor_impulse, pair_forces
+from physim.state import N_PAIRS, N_PUCKS, N_WALLS, PAIRS, PuckState
+from physim.validation import check_inputs
+
+
+class Soa(NamedTuple):
+    """Batch-minor world state: each field a tuple over pucks (and contacts) of [B] arrays."""
+
+    px: tuple
+    py: tuple
+    vx: tuple
+    vy: tuple
+    pair_imp: tuple  # 6 x (normal, tangent)
+    wall_imp: tuple  # 4 x 4 x (normal, tangent)
+
+
+class Params(NamedTuple):
+    """Per-world parameters in the same layout."""
+
+    inv_mass: tuple  # 4 x [B]
+    strength: dict  # (i, j) -> [B]
+
+
+def to_soa(s: PuckState) -> Soa:
+    """[B, 4, 2] pytree -> Soa."""
+    s = s.with_solver_state()
+    pos, vel = s.pos, s.vel
+    return Soa(
+        px=tuple(pos[:, k, 0] for k in range(N_PUCKS)),
+        py=tuple(pos[:, k, 1] for k in range(N_PUCKS)),
+        vx=tuple(vel[:, k, 0] for k in range(N_PUCKS)),
+        vy=tuple(vel[:, k, 1] for k in range(N_PUCKS)),
+        pair_imp=tuple((s.pair_impulse[:, c, 0], s.pair_impulse[:, c, 1]) for c in range(N_PAIRS)),
+        wall_imp=tuple(tuple((s.wall_impulse[:, k, w, 0], s.wall_impulse[:, k, w, 1])
+                             for w in range(N_WALLS)) for k in range(N_PUCKS)),
+    )
+
+
+def from_soa(x: Soa) -> PuckState:
+    """Soa -> PuckState with [B, 4, 2] fields."""
+    pos = jnp.stack([jnp.stack(x.px, -1), jnp.stack(x.py, -1)], -1)
+    vel = jnp.stack([jnp.stack(x.vx, -1), jnp.stack(x.vy, -1)], -1)
+    pair = jnp.stack([jnp.stack(p, -1) for p in x.pair_imp], -2)
+    wall = jnp.stack([jnp.stack([jnp.stack(iw, -1) for iw in row], -2) for row in x.wall_imp], -3)
+    return PuckState(pos=pos, vel=vel, pair_impulse=pair, wall_impulse=wall)
+
+
+def to_params(masses, forces) -> Params:
+    """masses [B, 4], forces [B, 4, 4] -> Params (inverse masses, pair strengths)."""
+    masses = masses.astype(jnp.float32)
+    return Params(
+        inv_mass=tuple(1.0 / masses[:, k] for k in range(N_PUCKS)),
+        strength={(i, j): forces[:, i, j].astype(jnp.float32) for i, j in PAIRS},
+    )
+
+
+def frame(cfg: WorldConfig, x: Soa, prm: Params, obj, cursor_x, cursor_y) -> Soa:
+    """One frame in Box2D 2.3 order. obj: int [B] (0 none, k = puck k-1); cursor: [B] each."""
+    h = jnp.float32(cfg.dt)
+    inv_m = prm.inv_mass
+    masses = tuple(1.0 / im for im in inv_m)
+    px, py = x.px, x.py
+    controlled = tuple(obj == k + 1 for k in range(N_PUCKS))
+
+    # 1. contacts from the positions at the start of the frame
+    pair_touch, wall_touch = C.touching(cfg, px, py)
+    # the cursor's impulse is applied before b2World::Step
+    vx, vy = cursor_impulse(cfg, px, py, cursor_x, cursor_y, controlled, inv_m, x.vx, x.vy)
+    # 2. integrate velocities: forces, then Box2D 2.3's Taylor-form damping
+    fx, fy = pair_forces(cfg, px, py, masses, prm.strength)
+    vx2, vy2 = [], []
+    for k in range(N_PUCKS):
+        damping = jnp.where(controlled[k], jnp.float32(cfg.control_damping),
+                            jnp.float32(cfg.linear_damping))
+        factor = jnp.clip(1.0 - h * damping, 0.0, 1.0)
+        vx2.append((vx[k] + h * (inv_m[k] * fx[k])) * factor)
+        vy2.append((vy[k] + h * (inv_m[k] * fy[k])) * factor)
+    # 3. sequential impulses, warm started; 4. integrate positions; 5. position solver.
+    # Blocks of worlds with no contact at all skip the solvers (the usual case).
+    any_touch = functools.reduce(jnp.logical_or, pair_touch + [t for row in wall_touch for t in row])
+
+    def solve(ops):
+        vx2, vy2, pair_imp, wall_imp = ops
+        cons = C.build_contacts(cfg, px, py, vx2, vy2, inv_m, pair_touch, wall_touch,
+                                pair_imp, wall_imp)
+        vx, vy = C.warm_start(cons, vx2, vy2, inv_m)
+        vx, vy, cons = C.solve_velocity(cfg, cons, vx, vy, inv_m, cfg.velocity_iterations)
+        pair_imp = tuple((c.ni, c.ti) for c in cons[:N_PAIRS])
+        wall_cons = cons[N_PAIRS:]
+        wall_imp = tuple(tuple((wall_cons[k * N_WALLS + w].ni, wall_cons[k * N_WALLS + w].ti)
+                               for w in range(N_WALLS)) for k in range(N_PUCKS))
+        return tuple(vx), tuple(vy), pair_imp, wall_imp
+
+    def free(ops):
+        vx2, vy2, pair_imp, wall_imp = ops
+        zero = jnp.zeros_like(vx2[0])
+        return (tuple(vx2), tuple(vy2), tuple((zero, zero) for _ in range(N_PAIRS)),
+                tuple(tuple((zero, zero) for _ in range(N_WALLS)) for _ in range(N_PUCKS)))
+
+    vx, vy, pair_imp, wall_imp = jax.lax.cond(
+        jnp.any(any_touch), solve, free, (tuple(vx2), tuple(vy2), x.pair_imp, x.wall_imp))
+    nx, ny, nvx, nvy = [], [], [], []
+    for k in range(N_PUCKS):
+        cvx, cvy = toi.cap_velocity(cfg, vx[k], vy[k], h)
+        nvx.append(cvx)
+        nvy.append(cvy)
+        nx.append(px[k] + h * cvx)
+        ny.append(py[k] + h * cvy)
+    nx, ny = C.when_any(any_touch, lambda p: C.solve_position(
+        cfg, p[0], p[1], inv_m, pair_touch, wall_touch, cfg.position_iterations, cfg.baumgarte),
+        (tuple(nx), tuple(ny)))
+    # 6. time of impact against the walls, pucks flattened: [4 * B]
+    flat = lambda t: jnp.concatenate(t)  # noqa: E731
+    sweep = (flat(px), flat(py), flat(nx), flat(ny), flat(nvx), flat(nvy))
+    c1x, c1y, fvx, fvy = toi.solve_toi(cfg, *sweep, flat(inv_m))
+    split = lambda a: tuple(jnp.split(a, N_PUCKS))  # noqa: E731
+    return Soa(split(c1x), split(c1y), split(fvx), split(fvy), pair_imp, wall_imp)
+
+
+def _broadcast(s: PuckState, masses, forces, obj, cursor, cursor_axes: int):
+    """Broadcast all inputs to one batch shape and flatten it: returns (batch, flat inputs)."""
+    s = s.with_solver_state()
+    masses = jnp.asarray(masses, jnp.float32)
+    forces = jnp.asarray(forces, jnp.float32)
+    obj = jnp.asarray(obj, jnp.int32)
+    cursor = jnp.asarray(cursor, jnp.float32)
+    batch = jnp.broadcast_shapes(s.pos.shape[:-2], s.vel.shape[:-2], masses.shape[:-1],
+                                 forces.shape[:-2], obj.shape, cursor.shape[:-cursor_axes])
+    n = 1
+    for d in batch:
+        n *= d
+
+    def flat(a, trailing):
+        a = jnp.broadcast_to(a, batch + a.shape[a.ndim - trailing:])
+        return a.reshape((n,) + a.shape[len(batch):])
+
+    s = PuckState(pos=flat(s.pos, 2), vel=flat(s.vel, 2), pair_impulse=flat(s.pair_impulse, 2),
+                  wall_impulse=flat(s.wall_impulse, 3))
+    return batch, s, flat(masses, 1), flat(forces, 2), flat(obj, 0), flat(cursor, cursor_axes)
+
+
+def _unflatten(batch, s: PuckState, lead=()):
+    def f(a):
+        return a.reshape(lead + batch + a.shape[len(lead) + 1:])
+    return jax.tree_util.tree_map(f, s)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _step(cfg: WorldConfig, s, masses, forces, obj, cursor):
+    batch, s, masses, forces, obj, cursor = _broadcast(s, masses, forces, obj, cursor, 1)
+    out = frame(cfg, to_soa(s), to_params(masses, forces), obj, cursor[:, 0], cursor[:, 1])
+    return _unflatten(batch, from_soa(out))
+
+
+def rollout_flat(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor_path):
+    """Traceable rollout on flat inputs: s [B, 4, 2], masses [B, 4], forces [B, 4, 4], obj [B],
+    cursor_path [B, T, 2]. Returns (final PuckState [B, ...], trajectory [T, B, 4, 2] x 2).
+    """
+    prm = to_params(masses, forces)
+    path = jnp.swapaxes(cursor_path, 0, 1)  # [T, B, 2]
+
+    def body(x, c):
+        x = frame(cfg, x, prm, obj, c[:, 0], c[:, 1])
+        pos = jnp.stack([jnp.stack(x.px, -1), jnp.stack(x.py, -1)], -1)
+        vel = jnp.stack([jnp.stack(x.vx, -1), jnp.stack(x.vy, -1)], -1)
+        return x, (pos, vel)
+
+    x, (pos, vel) = jax.lax.scan(body, to_soa(s), path)
+    return from_soa(x), (pos, vel)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _rollout(cfg: WorldConfig, s, masses, forces, obj, cursor_path):
+    batch, s, masses, forces, obj, path = _broadcast(s, masses, forces, obj, cursor_path, 2)
+    _, (pos, vel) = rollout_flat(cfg, s, masses, forces, obj, path)
+    t = pos.shape[0]
+    shape = lambda a: a.reshape((t,) + batch + a.shape[2:])  # noqa: E731
+    return PuckState(pos=shape(pos), vel=shape(vel))
+
+
+def step(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor) -> PuckState:
+    """One frame. s: [..., 4, 2] fields; masses [..., 4]; forces [..., 4, 4]; obj int [...]
+    (0 = no puck, k = puck k); cursor [..., 2]. Leading axes broadcast. Returns the next state,
+    with the warm-start impulses Box2D would carry into the following frame.
+    """
+    check_inputs(cfg, s, masses, forces, obj, cursor, path=False)
+    return _step(cfg, s, masses, forces, obj, cursor)
+
+
+def rollout(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor_path) -> PuckState:
+    """T frames with one controlled puck following cursor_path [..., T, 2].
+
+    Returns the PuckState after each frame, with a leading [T] axis: pos, vel [T, ..., 4, 2].
+    """
+    check_inputs(cfg, s, masses, forces, obj, cursor_path, path=True)
+    return _rollout(cfg, s, masses, forces, obj, cursor_path)

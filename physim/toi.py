@@ -1,0 +1,214 @@
+"""Box2D 2.3's time-of-impact pass for puck-wall contacts (b2World::SolveTOI), vectorised.
+
+Box2D does no TOI between two non-bullet dynamic bodies, and a TOI island holds one puck and
+the walls it touches, so every puck's events are independent of the other pucks': this module
+works on flat arrays of pucks, [N] = 4 pucks x B worlds.
+
+For a puck sweeping linearly from c0 to c1 against a wall face, the separation function of
+b2TimeOfImpact is linear in time; we follow its root finder step by step (first a bisection,
+then the secant rule, stopping once within the tolerance of the target distance) so that the
+time it returns is the one Box2D returns, not the exact root.
+
+Deviation: Box2D advances a wall's sweep to the latest event it took part in, which can shift
+another puck's later TOI with the same wall in the same frame; we treat pucks independently.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from physim.config import WorldConfig
+from physim.contacts import walls
+from physim.forces import EPS
+from physim.state import N_WALLS
+
+_ROOT_STEPS = 6  # bisection / secant alternations; the secant lands within tolerance at once
+
+
+def _targets(cfg: WorldConfig):
+    slop = cfg.linear_slop
+    total = cfg.radius + cfg.polygon_radius
+    return max(slop, total - 3.0 * slop), 0.25 * slop
+
+
+def wall_toi(cfg: WorldConfig, w: int, c0x, c0y, c1x, c1y):
+    """b2TimeOfImpact of a puck sweeping c0 -> c1 against wall w: (touching bool, t in [0, 1])."""
+    nx, ny, off = walls(cfg)[w]
+    target, tol = _targets(cfg)
+    target = jnp.float32(target)
+    tol = jnp.float32(tol)
+
+    def sep(t):
+        x = (1.0 - t) * c0x + t * c1x
+        y = (1.0 - t) * c0y + t * c1y
+        return nx * x + ny * y - off
+
+    s0 = nx * c0x + ny * c0y - off
+    s1 = nx * c1x + ny * c1y - off
+    touch0 = (s0 > 0.0) & (s0 < target + tol)
+    search = (s0 > 0.0) & ~touch0 & (s1 <= target - tol)
+    a1 = jnp.zeros_like(s0)
+    a2 = jnp.ones_like(s0)
+    sa1, sa2 = s0, s1
+    found = jnp.zeros(s0.shape, bool)
+    t_root = jnp.ones_like(s0)
+    for it in range(_ROOT_STEPS):
+        if it % 2:
+            denom = sa2 - sa1
+            t = a1 + (target - sa1) * (a2 - a1) / jnp.where(denom == 0.0, 1.0, denom)
+        else:
+            t = 0.5 * (a1 + a2)
+        st = sep(t)
+        hit = ~found & (jnp.abs(st - target) < tol)
+        t_root = jnp.where(hit, t, t_root)
+        found = found | hit
+        above = st > target
+        move1 = ~found & above
+        move2 = ~found & ~above
+        a1, sa1 = jnp.where(move1, t, a1), jnp.where(move1, st, sa1)
+        a2, sa2 = jnp.where(move2, t, a2), jnp.where(move2, st, sa2)
+    touching = touch0 | (search & found)
+    return touching, jnp.where(touch0, 0.0, t_root)
+
+
+def earliest_event(cfg: WorldConfig, c0x, c0y, c1x, c1y, alpha0):
+    """The earliest wall event of each puck: (event bool [N], alpha [N], wall int32 [N])."""
+    best = jnp.ones_like(c0x)
+    wall = jnp.zeros(c0x.shape, jnp.int32)
+    for w in range(N_WALLS):
+        touching, t = wall_toi(cfg, w, c0x, c0y, c1x, c1y)
+        alpha = jnp.where(touching, jnp.minimum(alpha0 + (1.0 - alpha0) * t, 1.0), 1.0)
+        better = alpha < best
+        best = jnp.where(better, alpha, best)
+        wall = jnp.where(better, w, wall)
+    event = best <= 1.0 - 10.0 * EPS
+    return event, best, wall
+
+
+def solve_event(cfg: WorldConfig, event, alpha, wall, c0x, c0y, c1x, c1y, vx, vy, alpha0,
+                inv_mass):
+    """Process one TOI event per puck where ``event``: advance to the TOI, solve, integrate.
+
+    All arrays [N]. Returns the new sweep and velocity (c0x, c0y, c1x, c1y, vx, vy, alpha0);
+    pucks without an event come back unchanged.
+    """
+    geo = walls(cfg)
+    wnx = jnp.asarray([g[0] for g in geo], jnp.float32)[wall]
+    wny = jnp.asarray([g[1] for g in geo], jnp.float32)[wall]
+    woff = jnp.asarray([g[2] for g in geo], jnp.float32)[wall]
+    slop = jnp.float32(cfg.linear_slop)
+    reach = jnp.float32(cfg.radius + cfg.polygon_radius)
+    beta_toi = jnp.float32(cfg.toi_baumgarte)
+    max_c = jnp.float32(cfg.max_linear_correction)
+
+    # b2Sweep::Advance to the TOI.
+    beta = (alpha - alpha0) / (1.0 - alpha0)
+    x = c0x + beta * (c1x - c0x)
+    y = c0y + beta * (c1y - c0y)
+
+    # The island: the TOI contact first, then the other walls this puck touches there.
+    others = [event & (wall != w) & (nx * x + ny * y - off <= reach)
+              for w, (nx, ny, off) in enumerate(geo)]
+    island = [(event, wnx, wny, woff)] + [
+        (others[w], jnp.float32(nx), jnp.float32(ny), jnp.float32(off))
+        for w, (nx, ny, off) in enumerate(geo)]
+
+    def pos_iter(carry):
+        x, y, _, it = carry
+        min_sep = jnp.zeros_like(x)
+        for act, nx, ny, off in island:
+            sep = nx * x + ny * y - off - reach
+            min_sep = jnp.minimum(min_sep, jnp.where(act, sep, 0.0))
+            corr = jnp.clip(beta_toi * (sep + slop), -max_c, 0.0)
+            imp = jnp.where(act, -corr / inv_mass, 0.0)
+            x = x + inv_mass * imp * nx
+            y = y + inv_mass * imp * ny
+        ok = min_sep >= -1.5 * slop
+        return x, y, ok, it + 1
+
+    def pos_cond(carry):
+        _, _, ok, it = carry
+        return (it < cfg.toi_position_iterations) & ~jnp.all(ok)
+
+    # Every puck iterates until its own island is solved: keep solved ones fixed.
+    def masked_iter(carry):
+        x, y, ok, it = carry
+        nx_, ny_, ok_new, it = pos_iter((x, y, ok, it))
+        return (jnp.where(ok, x, nx_), jnp.where(ok, y, ny_), ok | ok_new, it)
+
+    x, y, _, _ = jax.lax.while_loop(pos_cond, masked_iter,
+                                    (x, y, ~event, jnp.int32(0)))
+
+    # Velocity constraints at the solved position: restitution, no warm start.
+    vx0, vy0 = vx, vy
+    thr = jnp.float32(cfg.velocity_threshold)
+    rest = jnp.float32(cfg.restitution)
+    mu = jnp.float32(cfg.friction)
+    cons = []
+    for act, nx, ny, _ in island:
+        vrel = nx * vx + ny * vy
+        bias = jnp.where(vrel < -thr, -rest * vrel, 0.0)
+        nm = jnp.where(act, 1.0 / inv_mass, 0.0)
+        cons.append([nx, ny, nm, bias, jnp.zeros_like(x), jnp.zeros_like(x)])
+    for _ in range(cfg.velocity_iterations):
+        for con in cons:
+            nx, ny, nm, bias, ni, ti = con
+            tx, ty = ny, -nx
+            vt = vx * tx + vy * ty
+            max_f = mu * ni
+            new_t = jnp.clip(ti - nm * vt, -max_f, max_f)
+            lam = new_t - ti
+            vx = vx + inv_mass * lam * tx
+            vy = vy + inv_mass * lam * ty
+            vn = vx * nx + vy * ny
+            new_n = jnp.maximum(ni - nm * (vn - bias), 0.0)
+            lam = new_n - ni
+            vx = vx + inv_mass * lam * nx
+            vy = vy + inv_mass * lam * ny
+            con[4], con[5] = new_n, new_t
+
+    # Integrate the rest of the frame, with Box2D's travel cap.
+    h = (1.0 - alpha) * jnp.float32(cfg.dt)
+    vx, vy = cap_velocity(cfg, vx, vy, h)
+    nx1 = x + h * vx
+    ny1 = y + h * vy
+    keep = lambda new, old: jnp.where(event, new, old)  # noqa: E731
+    return (keep(x, c0x), keep(y, c0y), keep(nx1, c1x), keep(ny1, c1y),
+            keep(vx, vx0), keep(vy, vy0), keep(alpha, alpha0))
+
+
+def cap_velocity(cfg: WorldConfig, vx, vy, h):
+    """Box2D's b2_maxTranslation: scale v so that one step moves at most max_translation."""
+    tx = h * vx
+    ty = h * vy
+    t2 = tx * tx + ty * ty
+    big = t2 > cfg.max_translation**2
+    ratio = cfg.max_translation / jnp.sqrt(jnp.where(big, t2, 1.0))
+    return jnp.where(big, vx * ratio, vx), jnp.where(big, vy * ratio, vy)
+
+
+def solve_toi(cfg: WorldConfig, c0x, c0y, c1x, c1y, vx, vy, inv_mass):
+    """The whole TOI pass for flat pucks [N] sweeping c0 -> c1: returns (c1x, c1y, vx, vy).
+
+    Skipped for the batch when no puck ends or starts the frame near a wall.
+    """
+    target, tol = _targets(cfg)
+    near = jnp.zeros(c0x.shape, bool)
+    for nx, ny, off in walls(cfg):
+        s = jnp.minimum(nx * c0x + ny * c0y, nx * c1x + ny * c1y) - off
+        near = near | (s < target + tol)
+
+    def run(ops):
+        c0x, c0y, c1x, c1y, vx, vy = ops
+        alpha0 = jnp.zeros_like(c0x)
+        for _ in range(cfg.max_toi_events):
+            event, alpha, wall = earliest_event(cfg, c0x, c0y, c1x, c1y, alpha0)
+            c0x, c0y, c1x, c1y, vx, vy, alpha0 = jax.lax.cond(
+                jnp.any(event),
+                lambda o: solve_event(cfg, event, alpha, wall, *o, inv_mass),
+                lambda o: o, (c0x, c0y, c1x, c1y, vx, vy, alpha0))
+        return c0x, c0y, c1x, c1y, vx, vy
+
+    out = jax.lax.cond(jnp.any(near), run, lambda o: o, (c0x, c0y, c1x, c1y, vx, vy))
+    return out[2], out[3], out[4], out[5]
