@@ -17,6 +17,7 @@ from typing import NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from physim.config import WorldConfig
 from physim.forces import EPS
@@ -25,14 +26,36 @@ from physim.state import N_PUCKS, N_WALLS, PAIRS
 
 def walls(cfg: WorldConfig):
     """[(nx, ny, offset)] per wall: the face plane n . p = offset, n pointing into the arena."""
-    x0, x1, y0, y1 = cfg.interior
-    return ((0.0, 1.0, y0), (0.0, -1.0, -y1), (1.0, 0.0, x0), (-1.0, 0.0, -x1))
+    f = np.float32
+    t = f(cfg.wall_half_thickness)
+    y1 = f(f(cfg.height) - t)  # face midpoints, as Box2D forms them in float32
+    x1 = f(f(cfg.width) - t)
+    return ((0.0, 1.0, t), (0.0, -1.0, -y1), (1.0, 0.0, t), (-1.0, 0.0, -x1))
 
 
 def wall_separation(cfg: WorldConfig, w: int, x, y):
-    """Distance from a point to wall w's face (the core box, without the skin): [B]."""
+    """Distance from a point to wall w's face (the core box, without the skin): [B].
+
+    As Box2D's separation functions compute it, dot(p - face midpoint, n); with an
+    axis-aligned n this is exactly n . p - offset in float32.
+    """
     nx, ny, off = walls(cfg)[w]
     return nx * x + ny * y - off
+
+
+def face_distance(cfg: WorldConfig, w: int, x, y):
+    """The same distance in b2CollidePolygonAndCircle's arithmetic: n . ((p - body) - vertex)."""
+    bx, by, vx, vy = _wall_bodies(cfg)[w]
+    nx, ny, _ = walls(cfg)[w]
+    return nx * ((x - bx) - vx) + ny * ((y - by) - vy)
+
+
+def _wall_bodies(cfg: WorldConfig):
+    """(body x, body y, face vertex x, y in the body frame) of each wall box, float32."""
+    f = np.float32
+    w, h, t = f(cfg.width), f(cfg.height), f(cfg.wall_half_thickness)
+    hw, hh = f(w / f(2)), f(h / f(2))
+    return ((hw, f(0), hw, t), (hw, h, -hw, -t), (f(0), hh, t, -hh), (w, hh, -t, hh))
 
 
 class Contact(NamedTuple):
@@ -68,8 +91,8 @@ def touching(cfg: WorldConfig, px, py):
         dx = px[j] - px[i]
         dy = py[j] - py[i]
         pair.append(dx * dx + dy * dy <= rr)
-    reach = jnp.float32(cfg.radius + cfg.polygon_radius)
-    wall = [[wall_separation(cfg, w, px[k], py[k]) <= reach for w in range(N_WALLS)]
+    reach = np.float32(cfg.polygon_radius) + np.float32(cfg.radius)  # float32, as Box2D adds
+    wall = [[face_distance(cfg, w, px[k], py[k]) <= reach for w in range(N_WALLS)]
             for k in range(N_PUCKS)]
     return pair, wall
 
@@ -90,9 +113,9 @@ def build_contacts(cfg: WorldConfig, px, py, vx, vy, inv_mass, pair_touch, wall_
         dy = py[j] - py[i]
         d2 = dx * dx + dy * dy
         ok = d2 > EPS * EPS
-        d = jnp.sqrt(jnp.where(ok, d2, 1.0))
-        nx = jnp.where(ok, dx / d, 1.0)
-        ny = jnp.where(ok, dy / d, 0.0)
+        inv_d = 1.0 / jnp.sqrt(jnp.where(ok, d2, 1.0))  # b2Vec2::Normalize multiplies
+        nx = jnp.where(ok, dx * inv_d, 1.0)
+        ny = jnp.where(ok, dy * inv_d, 0.0)
         k = inv_mass[i] + inv_mass[j]
         nm = jnp.where(act, 1.0 / k, 0.0)
         vrel = nx * (vx[j] - vx[i]) + ny * (vy[j] - vy[i])
@@ -233,8 +256,8 @@ def solve_position(cfg: WorldConfig, px, py, inv_mass, pair_touch, wall_touch, i
     slop = jnp.float32(cfg.linear_slop)
     beta = jnp.float32(baumgarte)
     max_c = jnp.float32(cfg.max_linear_correction)
-    r2 = jnp.float32(2 * cfg.radius)
-    rw = jnp.float32(cfg.radius + cfg.polygon_radius)
+    r = jnp.float32(cfg.radius)
+    skin = jnp.float32(cfg.polygon_radius)
     lab = islands(pair_touch)
     px, py = list(px), list(py)
     done = [jnp.zeros(px[0].shape, bool) for _ in range(N_PUCKS)]
@@ -251,7 +274,7 @@ def solve_position(cfg: WorldConfig, px, py, inv_mass, pair_touch, wall_touch, i
                 length = jnp.sqrt(dx * dx + dy * dy)
                 inv = jnp.where(length < EPS, 1.0, 1.0 / jnp.where(length < EPS, 1.0, length))
                 nx, ny = dx * inv, dy * inv  # b2Vec2::Normalize leaves a tiny vector as it is
-                sep = dx * nx + dy * ny - r2
+                sep = (dx * nx + dy * ny - r) - r  # Box2D subtracts radiusA, then radiusB
                 corr = jnp.clip(beta * (sep + slop), -max_c, 0.0)
                 k = inv_mass[i] + inv_mass[j]
                 imp = jnp.where(act, -corr / k, 0.0)
@@ -268,7 +291,7 @@ def solve_position(cfg: WorldConfig, px, py, inv_mass, pair_touch, wall_touch, i
 
                 def fix(ops, k=k, wnx=wnx, wny=wny, off=off, act=act):
                     x, y, ms = ops
-                    sep = wnx * x + wny * y - off - rw
+                    sep = (wnx * x + wny * y - off - skin) - r
                     corr = jnp.clip(beta * (sep + slop), -max_c, 0.0)
                     imp = jnp.where(act, -corr / inv_mass[k], 0.0)
                     return (x + inv_mass[k] * imp * wnx, y + inv_mass[k] * imp * wny,

@@ -197,13 +197,62 @@ def _rollout(cfg: WorldConfig, s, masses, forces, obj, cursor_path):
     return PuckState(pos=shape(pos), vel=shape(vel))
 
 
+# --- vmap: the batched implementation is its own batching rule ------------------------------
+# Under jax.vmap a lax.cond with a batched predicate becomes a select that runs both branches
+# and lets XLA fuse the whole solver into one huge chain. Since step and rollout already take
+# any leading batch axes, their vmap rule simply moves the mapped axis in front of the batch
+# axes and calls them again: vmap costs nothing and the branches stay real.
+
+_STATE_TRAILING = PuckState(pos=2, vel=2, pair_impulse=2, wall_impulse=3)
+
+
+def _lift(args, batched, trailing):
+    """Give each batched leaf singleton axes after the mapped axis 0, so that every leaf's own
+    batch axes stay right-aligned with the others' (numpy broadcasting) under the new axis."""
+    leaves, tdef = jax.tree_util.tree_flatten(args)
+    assert len(leaves) == len(batched) == len(trailing)
+    own = [x.ndim - t - int(b) for x, b, t in zip(leaves, batched, trailing)]
+    rank = max(own)
+    out = [x.reshape(x.shape[:1] + (1,) * (rank - r) + x.shape[1:]) if b else x
+           for x, b, r in zip(leaves, batched, own)]
+    return jax.tree_util.tree_unflatten(tdef, out)
+
+
+@functools.lru_cache(maxsize=None)
+def _vmappable(cfg: WorldConfig, kind: str):
+    impl, path_axes, time_axis = (_step, 1, False) if kind == "step" else (_rollout, 2, True)
+
+    @jax.custom_batching.custom_vmap
+    def fn(s, masses, forces, obj, cursor):
+        return impl(cfg, s, masses, forces, obj, cursor)
+
+    @fn.def_vmap
+    def rule(axis_size, in_batched, s, masses, forces, obj, cursor):
+        args = (s, masses, forces, obj, cursor)
+        trailing = jax.tree_util.tree_leaves(_STATE_TRAILING) + [1, 2, 0, path_axes]
+        lifted = _lift(args, jax.tree_util.tree_leaves(in_batched), trailing)
+        out = fn(*lifted)
+        if time_axis:
+            out = jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, 1, 0), out)
+        return out, jax.tree_util.tree_map(lambda _: True, out)
+
+    return fn
+
+
+def _arrays(s: PuckState, masses, forces, obj, cursor):
+    """Arrays of the right dtypes, with explicit zero warm-start impulses for a fresh state."""
+    return (s.with_solver_state(), jnp.asarray(masses, jnp.float32),
+            jnp.asarray(forces, jnp.float32), jnp.asarray(obj, jnp.int32),
+            jnp.asarray(cursor, jnp.float32))
+
+
 def step(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor) -> PuckState:
     """One frame. s: [..., 4, 2] fields; masses [..., 4]; forces [..., 4, 4]; obj int [...]
     (0 = no puck, k = puck k); cursor [..., 2]. Leading axes broadcast. Returns the next state,
     with the warm-start impulses Box2D would carry into the following frame.
     """
     check_inputs(cfg, s, masses, forces, obj, cursor, path=False)
-    return _step(cfg, s, masses, forces, obj, cursor)
+    return _vmappable(cfg, "step")(*_arrays(s, masses, forces, obj, cursor))
 
 
 def rollout(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor_path) -> PuckState:
@@ -212,4 +261,4 @@ def rollout(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor_path) ->
     Returns the PuckState after each frame, with a leading [T] axis: pos, vel [T, ..., 4, 2].
     """
     check_inputs(cfg, s, masses, forces, obj, cursor_path, path=True)
-    return _rollout(cfg, s, masses, forces, obj, cursor_path)
+    return _vmappable(cfg, "rollout")(*_arrays(s, masses, forces, obj, cursor_path))

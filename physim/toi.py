@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from physim.config import WorldConfig
 from physim.contacts import walls
@@ -27,9 +28,11 @@ _ROOT_STEPS = 6  # bisection / secant alternations; the secant lands within tole
 
 
 def _targets(cfg: WorldConfig):
-    slop = cfg.linear_slop
-    total = cfg.radius + cfg.polygon_radius
-    return max(slop, total - 3.0 * slop), 0.25 * slop
+    """b2TimeOfImpact's target distance and tolerance, in Box2D's float32 arithmetic."""
+    f = np.float32
+    slop = f(cfg.linear_slop)
+    total = f(cfg.polygon_radius) + f(cfg.radius)
+    return max(slop, f(total - f(3) * slop)), f(f(0.25) * slop)
 
 
 def wall_toi(cfg: WorldConfig, w: int, c0x, c0y, c1x, c1y):
@@ -98,7 +101,9 @@ def solve_event(cfg: WorldConfig, event, alpha, wall, c0x, c0y, c1x, c1y, vx, vy
     wny = jnp.asarray([g[1] for g in geo], jnp.float32)[wall]
     woff = jnp.asarray([g[2] for g in geo], jnp.float32)[wall]
     slop = jnp.float32(cfg.linear_slop)
-    reach = jnp.float32(cfg.radius + cfg.polygon_radius)
+    reach = np.float32(cfg.polygon_radius) + np.float32(cfg.radius)
+    skin = jnp.float32(cfg.polygon_radius)
+    radius = jnp.float32(cfg.radius)
     beta_toi = jnp.float32(cfg.toi_baumgarte)
     max_c = jnp.float32(cfg.max_linear_correction)
 
@@ -118,7 +123,7 @@ def solve_event(cfg: WorldConfig, event, alpha, wall, c0x, c0y, c1x, c1y, vx, vy
         x, y, _, it = carry
         min_sep = jnp.zeros_like(x)
         for act, nx, ny, off in island:
-            sep = nx * x + ny * y - off - reach
+            sep = (nx * x + ny * y - off - skin) - radius  # radiusA, then radiusB
             min_sep = jnp.minimum(min_sep, jnp.where(act, sep, 0.0))
             corr = jnp.clip(beta_toi * (sep + slop), -max_c, 0.0)
             imp = jnp.where(act, -corr / inv_mass, 0.0)

@@ -1,0 +1,120 @@
+"""World-steps per second of physim vs pybox2d on the inference workload, in one process.
+
+The workload: E episodes, each one observed start state (a reference training condition) and
+one random action (a controlled puck and its 40-frame cursor path), simulated under all 1,024
+reference hypotheses. A world-step is one frame of one world. pybox2d runs the same scenes
+with the same force and control semantics (``physim.box2d_reference``), one world at a time:
+"fresh" builds a new world per rollout, as the paper's code did; "bare" only steps one world.
+
+    python -m experiments.benchmark [--episodes 1 8 32] [--repeats 5] [--box2d-rollouts 200]
+
+Prints one JSON line: rates (medians over repeats) and ratios against pybox2d.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import physim
+from physim.box2d_reference import Box2DWorld, box2d_rollout
+from physim.conditions import draw_reference
+from physim.scenes import _paths
+from physim.state import PuckState
+from physim.stepper import rollout_flat
+
+T = 40
+
+
+def workload(n_episodes: int, seed: int = 0):
+    """Flat inputs for E episodes x 1,024 hypotheses: ([E*H] PuckState, masses, forces, obj,
+    path) and the per-episode scene for pybox2d."""
+    space, train, _ = draw_reference()
+    h = space.size
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(train.mass_index), n_episodes)
+    obj, path = _paths(rng, n_episodes, T)
+    pos = np.repeat(train.pos[idx], h, 0)
+    vel = np.repeat(train.vel[idx], h, 0)
+    masses = np.tile(space.flat_masses(), (n_episodes, 1))
+    forces = np.tile(space.flat_forces(), (n_episodes, 1, 1))
+    flat = (PuckState(pos=jnp.asarray(pos, jnp.float32), vel=jnp.asarray(vel, jnp.float32)),
+            jnp.asarray(masses), jnp.asarray(forces), jnp.asarray(np.repeat(obj, h), jnp.int32),
+            jnp.asarray(np.repeat(path, h, 0), jnp.float32))
+    scenes = [(train.pos[i], train.vel[i], o, p) for i, o, p in zip(idx, obj, path)]
+    return flat, scenes, space
+
+
+def time_physim(cfg, n_episodes: int, repeats: int):
+    flat, _, _ = workload(n_episodes)
+    fn = jax.jit(lambda *a: rollout_flat(cfg, *a)[1][0], static_argnums=())
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*flat))
+    compile_s = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*flat))
+        times.append(time.perf_counter() - t0)
+    steps = flat[1].shape[0] * T
+    return steps / statistics.median(times), compile_s
+
+
+def time_box2d(cfg, n_rollouts: int):
+    _, scenes, space = workload(8)
+    masses, forces = space.flat_masses(), space.flat_forces()
+    rng = np.random.default_rng(1)
+    times = []
+    for r in range(n_rollouts):
+        pos, vel, obj, path = scenes[r % len(scenes)]
+        hyp = rng.integers(space.size)
+        t0 = time.perf_counter()
+        box2d_rollout(cfg, pos, vel, masses[hyp], forces[hyp], obj, path)
+        times.append(time.perf_counter() - t0)
+    fresh = T / statistics.median(times)
+    pos, vel, obj, path = scenes[0]
+    world = Box2DWorld(cfg, pos, vel, masses[0], forces[0])
+    bare = []
+    for _ in range(max(5, n_rollouts // 20)):
+        t0 = time.perf_counter()
+        for c in path:
+            world.step(int(obj), c)
+        bare.append(time.perf_counter() - t0)
+    return fresh, T / statistics.median(bare)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--episodes", type=int, nargs="+", default=[1, 8, 32])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--box2d-rollouts", type=int, default=200)
+    args = ap.parse_args(argv)
+    if any(e < 1 for e in args.episodes) or args.repeats < 1 or args.box2d_rollouts < 1:
+        ap.error("--episodes, --repeats and --box2d-rollouts must be positive")
+    cfg = physim.WorldConfig()
+    fresh, bare = time_box2d(cfg, args.box2d_rollouts)
+    rates, compiles = {}, {}
+    for e in args.episodes:
+        rates[e], compiles[e] = time_physim(cfg, e, args.repeats)
+    best = max(rates, key=rates.get)
+    print(json.dumps({
+        "workload": f"1024 hypotheses x E episodes, {T}-frame rollouts, one controlled puck",
+        "device": str(jax.devices()[0]), "n_devices": jax.device_count(),
+        "physim_steps_per_s": {str(e): round(r) for e, r in rates.items()},
+        "physim_compile_s": {str(e): round(c, 2) for e, c in compiles.items()},
+        "box2d_fresh_world_steps_per_s": round(fresh),
+        "box2d_bare_steps_per_s": round(bare),
+        "best_E": best,
+        "ratio_vs_box2d_fresh": round(rates[best] / fresh, 1),
+        "ratio_vs_box2d_bare": round(rates[best] / bare, 1),
+    }))
+
+
+if __name__ == "__main__":
+    main()

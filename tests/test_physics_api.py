@@ -1,0 +1,87 @@
+"""The public physics API (SPEC section 7): shapes, batching, vmap, jit, bad input."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import physim
+from physim.scenes import random_scenes
+
+CFG = physim.WorldConfig()
+SC = random_scenes(seed=5, n=6, n_frames=12)
+
+
+def _state(i=slice(None)):
+    return physim.PuckState(pos=jnp.asarray(SC.pos[i], jnp.float32),
+                            vel=jnp.asarray(SC.vel[i], jnp.float32))
+
+
+def test_single_world_shapes():
+    s = _state(0)
+    s2 = physim.step(CFG, s, SC.masses[0], SC.forces[0], int(SC.obj[0]), SC.path[0, 0])
+    assert s2.pos.shape == (4, 2) and s2.vel.shape == (4, 2)
+    traj = physim.rollout(CFG, s, SC.masses[0], SC.forces[0], int(SC.obj[0]), SC.path[0])
+    assert traj.pos.shape == (12, 4, 2) and traj.vel.shape == (12, 4, 2)
+
+
+def test_batched_equals_vmapped_equals_one_by_one():
+    batched = physim.rollout(CFG, _state(), SC.masses, SC.forces, SC.obj, SC.path)
+    vmapped = jax.vmap(lambda s, m, f, o, p: physim.rollout(CFG, s, m, f, o, p))(
+        _state(), SC.masses, SC.forces, SC.obj, SC.path)
+    np.testing.assert_array_equal(np.asarray(batched.pos), np.swapaxes(vmapped.pos, 0, 1))
+    for k in range(SC.n):
+        one = physim.rollout(CFG, _state(k), SC.masses[k], SC.forces[k], int(SC.obj[k]),
+                             SC.path[k])
+        np.testing.assert_allclose(np.asarray(one.pos), np.asarray(batched.pos)[:, k],
+                                   atol=1e-6)
+
+
+def test_rollout_equals_repeated_steps_and_is_deterministic():
+    traj = physim.rollout(CFG, _state(), SC.masses, SC.forces, SC.obj, SC.path)
+    s = _state()
+    for t in range(SC.path.shape[1]):
+        s = physim.step(CFG, s, SC.masses, SC.forces, SC.obj, SC.path[:, t])
+        np.testing.assert_allclose(np.asarray(s.pos), np.asarray(traj.pos[t]), atol=1e-6)
+    again = physim.rollout(CFG, _state(), SC.masses, SC.forces, SC.obj, SC.path)
+    np.testing.assert_array_equal(np.asarray(traj.pos), np.asarray(again.pos))
+
+
+def test_broadcasting_hypotheses_against_one_state():
+    """The inference workload: one observed state, many hypothetical masses and forces."""
+    masses = SC.masses[:, None].repeat(3, 1)  # [6, 3, 4]
+    traj = physim.rollout(CFG, _state(0), masses, SC.forces[0], 1, SC.path[0])
+    assert traj.pos.shape == (12, 6, 3, 4, 2)
+
+
+def test_works_inside_jit_and_grad_free_scan():
+    f = jax.jit(lambda s: physim.step(CFG, s, SC.masses, SC.forces, SC.obj, SC.path[:, 0]))
+    assert f(_state()).pos.shape == (6, 4, 2)
+
+
+@pytest.mark.parametrize("bad, match", [
+    (dict(pos=np.zeros((3, 2))), r"s\.pos must have shape \[\.\.\., 4, 2\]"),
+    (dict(masses=np.ones(3)), r"masses must have shape"),
+    (dict(forces=np.zeros((4, 3))), r"forces must have shape"),
+    (dict(obj=5), r"obj must be in 0\.\.4"),
+    (dict(obj=-1), r"obj must be in 0\.\.4"),
+    (dict(obj=1.0), r"obj must be an integer"),
+    (dict(forces=np.triu(np.ones((4, 4)), 1)), r"symmetric"),
+    (dict(forces=np.eye(4)), r"zero diagonal"),
+    (dict(masses=np.array([1.0, 0.0, 1.0, 1.0])), r"positive"),
+    (dict(cursor=np.zeros(3)), r"cursor must have shape"),
+    (dict(masses=np.ones((5, 4)), pos=np.zeros((3, 4, 2))), r"do not broadcast"),
+])
+def test_bad_input_is_a_clear_value_error(bad, match):
+    args = dict(pos=np.ones((4, 2)), masses=np.ones(4), forces=np.zeros((4, 4)), obj=1,
+                cursor=np.ones(2))
+    args.update(bad)
+    s = physim.PuckState(pos=args["pos"], vel=np.zeros_like(args["pos"]))
+    with pytest.raises(ValueError, match=match):
+        physim.step(CFG, s, args["masses"], args["forces"], args["obj"], args["cursor"])
+
+
+def test_bad_path_shape():
+    s = physim.PuckState(pos=np.ones((4, 2)), vel=np.zeros((4, 2)))
+    with pytest.raises(ValueError, match=r"cursor_path must have shape \[\.\.\., T, 2\]"):
+        physim.rollout(CFG, s, np.ones(4), np.zeros((4, 4)), 0, np.zeros(2))
