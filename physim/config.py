@@ -37,6 +37,10 @@ class WorldConfig:
     # How many puck-wall time-of-impact events one puck may have in a frame. Box2D allows up
     # to 9 per contact; two cover a corner bounce, and more never occurred in our scenes.
     max_toi_events: int = 2
+    # Performance only (results do not depend on it): rollouts run the batch in blocks of this
+    # many worlds, one after another; within a block, the worlds that touch something are
+    # gathered for the contact solver. Measured best on a 2-core CPU: 8192 (see the README).
+    block_size: int = 8192
 
     @property
     def control_gain(self) -> float:
@@ -59,5 +63,7 @@ class WorldConfig:
             raise ValueError("WorldConfig: radius and dt must be positive")
         if self.velocity_iterations < 1 or self.position_iterations < 1:
             raise ValueError("WorldConfig: solver iteration counts must be >= 1")
+        if self.block_size < 1:
+            raise ValueError("WorldConfig: block_size must be >= 1")
         if self.max_toi_events < 0:
             raise ValueError("WorldConfig: max_toi_events must be >= 0")

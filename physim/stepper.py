@@ -16,6 +16,7 @@ import jax.numpy as jnp
 
 from physim import contacts as C
 from physim import toi
+from physim.compaction import on_subset
 from physim.config import WorldConfig
 from physim.forces import cursor_impulse, pair_forces
 from physim.state import N_PAIRS, N_PUCKS, N_WALLS, PAIRS, PuckState
@@ -95,45 +96,53 @@ def frame(cfg: WorldConfig, x: Soa, prm: Params, obj, cursor_x, cursor_y) -> Soa
         vx2.append((vx[k] + h * (inv_m[k] * fx[k])) * factor)
         vy2.append((vy[k] + h * (inv_m[k] * fy[k])) * factor)
     # 3. sequential impulses, warm started; 4. integrate positions; 5. position solver.
-    # Blocks of worlds with no contact at all skip the solvers (the usual case).
-    any_touch = functools.reduce(jnp.logical_or, pair_touch + [t for row in wall_touch for t in row])
+    # Only worlds with a contact need 3 and 5; they are gathered into a buffer of a quarter
+    # of the batch (physim.compaction) and the rest just integrate.
+    zero = jnp.zeros_like(px[0])
+    no_pair = tuple((zero, zero) for _ in range(N_PAIRS))
+    no_wall = tuple(tuple((zero, zero) for _ in range(N_WALLS)) for _ in range(N_PUCKS))
+    free = _integrate(cfg, px, py, vx2, vy2) + (no_pair, no_wall)
+    touched = functools.reduce(jnp.logical_or,
+                               pair_touch + [t for row in wall_touch for t in row])
 
-    def solve(ops):
-        vx2, vy2, pair_imp, wall_imp = ops
+    def solve(ops, valid):
+        px, py, vx2, vy2, inv_m, pair_touch, wall_touch, pair_imp, wall_imp = ops
+        pair_touch = [t & valid for t in pair_touch]
+        wall_touch = [[t & valid for t in row] for row in wall_touch]
         cons = C.build_contacts(cfg, px, py, vx2, vy2, inv_m, pair_touch, wall_touch,
                                 pair_imp, wall_imp)
         vx, vy = C.warm_start(cons, vx2, vy2, inv_m)
         vx, vy, cons = C.solve_velocity(cfg, cons, vx, vy, inv_m, cfg.velocity_iterations)
+        nx, ny, nvx, nvy = _integrate(cfg, px, py, vx, vy)
+        nx, ny = C.solve_position(cfg, nx, ny, inv_m, pair_touch, wall_touch,
+                                  cfg.position_iterations, cfg.baumgarte)
         pair_imp = tuple((c.ni, c.ti) for c in cons[:N_PAIRS])
-        wall_cons = cons[N_PAIRS:]
-        wall_imp = tuple(tuple((wall_cons[k * N_WALLS + w].ni, wall_cons[k * N_WALLS + w].ti)
+        wc = cons[N_PAIRS:]
+        wall_imp = tuple(tuple((wc[k * N_WALLS + w].ni, wc[k * N_WALLS + w].ti)
                                for w in range(N_WALLS)) for k in range(N_PUCKS))
-        return tuple(vx), tuple(vy), pair_imp, wall_imp
+        return nx, ny, nvx, nvy, pair_imp, wall_imp
 
-    def free(ops):
-        vx2, vy2, pair_imp, wall_imp = ops
-        zero = jnp.zeros_like(vx2[0])
-        return (tuple(vx2), tuple(vy2), tuple((zero, zero) for _ in range(N_PAIRS)),
-                tuple(tuple((zero, zero) for _ in range(N_WALLS)) for _ in range(N_PUCKS)))
-
-    vx, vy, pair_imp, wall_imp = jax.lax.cond(
-        jnp.any(any_touch), solve, free, (tuple(vx2), tuple(vy2), x.pair_imp, x.wall_imp))
-    nx, ny, nvx, nvy = [], [], [], []
-    for k in range(N_PUCKS):
-        cvx, cvy = toi.cap_velocity(cfg, vx[k], vy[k], h)
-        nvx.append(cvx)
-        nvy.append(cvy)
-        nx.append(px[k] + h * cvx)
-        ny.append(py[k] + h * cvy)
-    nx, ny = C.when_any(any_touch, lambda p: C.solve_position(
-        cfg, p[0], p[1], inv_m, pair_touch, wall_touch, cfg.position_iterations, cfg.baumgarte),
-        (tuple(nx), tuple(ny)))
+    ops = (px, py, tuple(vx2), tuple(vy2), inv_m, pair_touch, wall_touch, x.pair_imp,
+           x.wall_imp)
+    nx, ny, nvx, nvy, pair_imp, wall_imp = on_subset(touched, solve, ops, free,
+                                                     cap=max(8, px[0].shape[0] // 4))
     # 6. time of impact against the walls, pucks flattened: [4 * B]
     flat = lambda t: jnp.concatenate(t)  # noqa: E731
     sweep = (flat(px), flat(py), flat(nx), flat(ny), flat(nvx), flat(nvy))
     c1x, c1y, fvx, fvy = toi.solve_toi(cfg, *sweep, flat(inv_m))
     split = lambda a: tuple(jnp.split(a, N_PUCKS))  # noqa: E731
     return Soa(split(c1x), split(c1y), split(fvx), split(fvy), pair_imp, wall_imp)
+
+
+def _integrate(cfg: WorldConfig, px, py, vx, vy):
+    """Positions after one step of v with Box2D's travel cap: (px, py, vx, vy) tuples."""
+    h = jnp.float32(cfg.dt)
+    out = ([], [], [], [])
+    for k in range(N_PUCKS):
+        cvx, cvy = toi.cap_velocity(cfg, vx[k], vy[k], h)
+        for lst, v in zip(out, (px[k] + h * cvx, py[k] + h * cvy, cvx, cvy)):
+            lst.append(v)
+    return tuple(tuple(o) for o in out)
 
 
 def _broadcast(s: PuckState, masses, forces, obj, cursor, cursor_axes: int):
@@ -171,21 +180,50 @@ def _step(cfg: WorldConfig, s, masses, forces, obj, cursor):
     return _unflatten(batch, from_soa(out))
 
 
-def rollout_flat(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor_path):
-    """Traceable rollout on flat inputs: s [B, 4, 2], masses [B, 4], forces [B, 4, 4], obj [B],
-    cursor_path [B, T, 2]. Returns (final PuckState [B, ...], trajectory [T, B, 4, 2] x 2).
-    """
+def _rollout_block(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor_path):
+    """One block of worlds, all T frames: (final Soa, (pos, vel) [T, B, 4, 2])."""
     prm = to_params(masses, forces)
     path = jnp.swapaxes(cursor_path, 0, 1)  # [T, B, 2]
 
     def body(x, c):
         x = frame(cfg, x, prm, obj, c[:, 0], c[:, 1])
-        pos = jnp.stack([jnp.stack(x.px, -1), jnp.stack(x.py, -1)], -1)
-        vel = jnp.stack([jnp.stack(x.vx, -1), jnp.stack(x.vy, -1)], -1)
-        return x, (pos, vel)
+        # batch-minor [4, B] per coordinate; interleaved to [T, B, 4, 2] once, at the end
+        return x, tuple(jnp.stack(a) for a in (x.px, x.py, x.vx, x.vy))
 
-    x, (pos, vel) = jax.lax.scan(body, to_soa(s), path)
-    return from_soa(x), (pos, vel)
+    x, (px, py, vx, vy) = jax.lax.scan(body, to_soa(s), path)
+    pos = jnp.stack([px, py], -1).transpose(0, 2, 1, 3)
+    vel = jnp.stack([vx, vy], -1).transpose(0, 2, 1, 3)
+    return x, (pos, vel)
+
+
+def rollout_flat(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor_path):
+    """Traceable rollout on flat inputs: s [B, 4, 2], masses [B, 4], forces [B, 4, 4], obj [B],
+    cursor_path [B, T, 2]. Returns (final PuckState [B, ...], trajectory [T, B, 4, 2] x 2).
+
+    The B worlds run in blocks of ``cfg.block_size`` (lax.map), the last block padded.
+    """
+    s = s.with_solver_state()
+    args = (s, masses, forces, obj, cursor_path)
+    n = obj.shape[0]
+    blk = min(cfg.block_size, n)
+    if blk == n:
+        x, (pos, vel) = _rollout_block(cfg, *args)
+        return from_soa(x), (pos, vel)
+    nb = -(-n // blk)
+    pad = nb * blk - n
+
+    def split(a):
+        if pad:
+            a = jnp.concatenate([a, jnp.repeat(a[-1:], pad, 0)], 0)
+        return a.reshape((nb, blk) + a.shape[1:])
+
+    blocks = jax.tree_util.tree_map(split, args)
+    x, (pos, vel) = jax.lax.map(lambda a: _rollout_block(cfg, *a), blocks)
+    final = jax.tree_util.tree_map(lambda a: a.reshape((nb * blk,) + a.shape[2:])[:n],
+                                   from_soa(x))
+    traj = tuple(jnp.moveaxis(a, 0, 1).reshape((a.shape[1], nb * blk) + a.shape[3:])[:, :n]
+                 for a in (pos, vel))
+    return final, traj
 
 
 @functools.partial(jax.jit, static_argnums=0)

@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from physim.compaction import on_subset
 from physim.config import WorldConfig
 from physim.contacts import walls
 from physim.forces import EPS
@@ -193,27 +194,40 @@ def cap_velocity(cfg: WorldConfig, vx, vy, h):
     return jnp.where(big, vx * ratio, vx), jnp.where(big, vy * ratio, vy)
 
 
+def _events(cfg: WorldConfig, c0x, c0y, c1x, c1y, vx, vy, inv_mass):
+    """Up to ``max_toi_events`` events per puck, earliest first: returns (c1x, c1y, vx, vy)."""
+    alpha0 = jnp.zeros_like(c0x)
+    for _ in range(cfg.max_toi_events):
+        event, alpha, wall = earliest_event(cfg, c0x, c0y, c1x, c1y, alpha0)
+        c0x, c0y, c1x, c1y, vx, vy, alpha0 = jax.lax.cond(
+            jnp.any(event),
+            lambda o, event=event, alpha=alpha, wall=wall: solve_event(
+                cfg, event, alpha, wall, *o, inv_mass),
+            lambda o: o, (c0x, c0y, c1x, c1y, vx, vy, alpha0))
+    return c1x, c1y, vx, vy
+
+
 def solve_toi(cfg: WorldConfig, c0x, c0y, c1x, c1y, vx, vy, inv_mass):
     """The whole TOI pass for flat pucks [N] sweeping c0 -> c1: returns (c1x, c1y, vx, vy).
 
-    Skipped for the batch when no puck ends or starts the frame near a wall.
+    Only pucks that start or end the frame near a wall can have an event, and they are few:
+    they are gathered into a buffer of N / 16 (at least 8) slots, solved there and scattered
+    back (``physim.compaction``).
     """
     target, tol = _targets(cfg)
     near = jnp.zeros(c0x.shape, bool)
     for nx, ny, off in walls(cfg):
         s = jnp.minimum(nx * c0x + ny * c0y, nx * c1x + ny * c1y) - off
         near = near | (s < target + tol)
+    mid_x = jnp.float32(0.5 * (cfg.interior[0] + cfg.interior[1]))
+    mid_y = jnp.float32(0.5 * (cfg.interior[2] + cfg.interior[3]))
 
-    def run(ops):
-        c0x, c0y, c1x, c1y, vx, vy = ops
-        alpha0 = jnp.zeros_like(c0x)
-        for _ in range(cfg.max_toi_events):
-            event, alpha, wall = earliest_event(cfg, c0x, c0y, c1x, c1y, alpha0)
-            c0x, c0y, c1x, c1y, vx, vy, alpha0 = jax.lax.cond(
-                jnp.any(event),
-                lambda o: solve_event(cfg, event, alpha, wall, *o, inv_mass),
-                lambda o: o, (c0x, c0y, c1x, c1y, vx, vy, alpha0))
-        return c0x, c0y, c1x, c1y, vx, vy
+    def fn(ops, valid):
+        c0x, c0y, c1x, c1y, vx, vy, im = ops
+        # a padding slot sweeps through the middle of the arena: it never meets a wall
+        c0x, c1x = jnp.where(valid, c0x, mid_x), jnp.where(valid, c1x, mid_x)
+        c0y, c1y = jnp.where(valid, c0y, mid_y), jnp.where(valid, c1y, mid_y)
+        return _events(cfg, c0x, c0y, c1x, c1y, vx, vy, im)
 
-    out = jax.lax.cond(jnp.any(near), run, lambda o: o, (c0x, c0y, c1x, c1y, vx, vy))
-    return out[2], out[3], out[4], out[5]
+    return on_subset(near, fn, (c0x, c0y, c1x, c1y, vx, vy, inv_mass), (c1x, c1y, vx, vy),
+                     cap=max(8, c0x.shape[0] // 16))
