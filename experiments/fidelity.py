@@ -1,0 +1,59 @@
+"""How far physim drifts from pybox2d on random scenes: the error distribution.
+
+    python -m experiments.fidelity [--scenes 1000] [--seed 0] [--kind random|spread]
+
+For each 40-frame scene (``physim.scenes``), the largest distance between a puck in physim
+and the same puck in pybox2d over all frames; prints one JSON line with its quantiles and the
+fractions of scenes within 1e-4 m and 1 cm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import jax.numpy as jnp
+import numpy as np
+from tqdm import tqdm
+
+import physim
+from physim.box2d_reference import box2d_rollout
+from physim.scenes import random_scenes, spread_scenes
+
+
+def scene_errors(cfg, sc, progress=False) -> np.ndarray:
+    """[N, T] largest puck position error per scene and frame (metres)."""
+    s = physim.PuckState(pos=jnp.asarray(sc.pos, jnp.float32),
+                         vel=jnp.asarray(sc.vel, jnp.float32))
+    traj = np.asarray(physim.rollout(cfg, s, sc.masses, sc.forces, sc.obj, sc.path).pos)
+    out = []
+    for k in tqdm(range(sc.n), disable=not progress, desc="pybox2d"):
+        bp, _ = box2d_rollout(cfg, sc.pos[k], sc.vel[k], sc.masses[k], sc.forces[k],
+                              sc.obj[k], sc.path[k])
+        out.append(np.linalg.norm(traj[:, k] - bp, axis=-1).max(-1))
+    return np.array(out)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scenes", type=int, default=1000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--kind", choices=("random", "spread"), default="random")
+    args = ap.parse_args(argv)
+    if args.scenes < 1:
+        ap.error("--scenes must be >= 1")
+    make = random_scenes if args.kind == "random" else spread_scenes
+    errs = scene_errors(physim.WorldConfig(), make(args.seed, args.scenes), progress=True)
+    worst = errs.max(1)
+    q = [0.5, 0.75, 0.9, 0.95, 0.99, 1.0]
+    print(json.dumps({
+        "kind": args.kind, "scenes": args.scenes, "seed": args.seed,
+        "max_error_m_quantiles": {str(k): float(f"{v:.3g}") for k, v in
+                                  zip(q, np.quantile(worst, q))},
+        "within_1e-4_m": float((worst < 1e-4).mean()),
+        "within_1_cm": float((worst < 0.01).mean()),
+    }))
+
+
+if __name__ == "__main__":
+    main()
