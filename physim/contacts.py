@@ -33,16 +33,6 @@ def walls(cfg: WorldConfig):
     return ((0.0, 1.0, t), (0.0, -1.0, -y1), (1.0, 0.0, t), (-1.0, 0.0, -x1))
 
 
-def wall_separation(cfg: WorldConfig, w: int, x, y):
-    """Distance from a point to wall w's face (the core box, without the skin): [B].
-
-    As Box2D's separation functions compute it, dot(p - face midpoint, n); with an
-    axis-aligned n this is exactly n . p - offset in float32.
-    """
-    nx, ny, off = walls(cfg)[w]
-    return nx * x + ny * y - off
-
-
 def face_distance(cfg: WorldConfig, w: int, x, y):
     """The same distance in b2CollidePolygonAndCircle's arithmetic: n . ((p - body) - vertex)."""
     bx, by, vx, vy = _wall_bodies(cfg)[w]
@@ -73,13 +63,6 @@ class Contact(NamedTuple):
     ti: jax.Array  # accumulated tangent impulse
 
 
-def barrier(tree):
-    """``lax.optimization_barrier`` on a pytree of python lists (returned as lists)."""
-    leaves, tdef = jax.tree_util.tree_flatten(tree)
-    leaves = jax.lax.optimization_barrier(leaves)
-    return jax.tree_util.tree_unflatten(tdef, list(leaves))
-
-
 def touching(cfg: WorldConfig, px, py):
     """Which contacts have a manifold point at these positions (b2CollideCircles/PolygonAndCircle).
 
@@ -98,7 +81,7 @@ def touching(cfg: WorldConfig, px, py):
 
 
 def build_contacts(cfg: WorldConfig, px, py, vx, vy, inv_mass, pair_touch, wall_touch,
-                   pair_imp, wall_imp, restitution_on=True):
+                   pair_imp, wall_imp):
     """Initialise velocity constraints (InitializeVelocityConstraints) at positions px, py.
 
     vx, vy: velocities after integration, before warm starting (Box2D computes the
@@ -119,7 +102,7 @@ def build_contacts(cfg: WorldConfig, px, py, vx, vy, inv_mass, pair_touch, wall_
         k = inv_mass[i] + inv_mass[j]
         nm = jnp.where(act, 1.0 / k, 0.0)
         vrel = nx * (vx[j] - vx[i]) + ny * (vy[j] - vy[i])
-        bias = jnp.where(vrel < -thr, -rest * vrel, 0.0) if restitution_on else jnp.zeros_like(vrel)
+        bias = jnp.where(vrel < -thr, -rest * vrel, 0.0)
         ni = jnp.where(act, pair_imp[c][0], 0.0)
         ti = jnp.where(act, pair_imp[c][1], 0.0)
         contacts.append(Contact(i, j, None, act, nx, ny, nm, bias, ni, ti))
@@ -161,7 +144,7 @@ def warm_start(contacts, vx, vy, inv_mass):
     return tuple(vx), tuple(vy)
 
 
-def _solve_contact(cfg: WorldConfig, c: Contact, vx, vy, inv_mass):
+def solve_contact(cfg: WorldConfig, c: Contact, vx, vy, inv_mass):
     """One contact of one velocity iteration: friction first, then the normal.
 
     Updates the python lists vx, vy in place and returns the contact with new impulses.
@@ -212,7 +195,7 @@ def solve_velocity(cfg: WorldConfig, contacts, vx, vy, inv_mass, iterations: int
                 lx, ly = list(vx), list(vy)
                 for k, b in enumerate(ids):
                     lx[b], ly[b] = bx[k], by[k]
-                c2 = _solve_contact(cfg, c._replace(ni=ni, ti=ti), lx, ly, inv_mass)
+                c2 = solve_contact(cfg, c._replace(ni=ni, ti=ti), lx, ly, inv_mass)
                 return ([lx[b] for b in ids], [ly[b] for b in ids], c2.ni, c2.ti)
 
             bx, by, ni, ti = when_any(c.active, one,

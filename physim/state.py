@@ -43,7 +43,3 @@ class PuckState:
         return self.replace(pos=jnp.asarray(self.pos, jnp.float32),
                             vel=jnp.asarray(self.vel, jnp.float32),
                             pair_impulse=pair, wall_impulse=wall)
-
-    def fresh(self) -> "PuckState":
-        """The same positions and velocities in a new world (no warm-start impulses)."""
-        return PuckState(pos=self.pos, vel=self.vel)

@@ -21,7 +21,7 @@ import numpy as np
 
 from physim.compaction import on_subset
 from physim.config import WorldConfig
-from physim.contacts import walls
+from physim.contacts import Contact, solve_contact, walls
 from physim.forces import EPS
 from physim.state import N_WALLS
 
@@ -150,29 +150,18 @@ def solve_event(cfg: WorldConfig, event, alpha, wall, c0x, c0y, c1x, c1y, vx, vy
     vx0, vy0 = vx, vy
     thr = jnp.float32(cfg.velocity_threshold)
     rest = jnp.float32(cfg.restitution)
-    mu = jnp.float32(cfg.friction)
     cons = []
     for act, nx, ny, _ in island:
         vrel = nx * vx + ny * vy
         bias = jnp.where(vrel < -thr, -rest * vrel, 0.0)
         nm = jnp.where(act, 1.0 / inv_mass, 0.0)
-        cons.append([nx, ny, nm, bias, jnp.zeros_like(x), jnp.zeros_like(x)])
+        zero = jnp.zeros_like(x)
+        cons.append(Contact(None, 0, None, act, jnp.broadcast_to(nx, x.shape),
+                            jnp.broadcast_to(ny, x.shape), nm, bias, zero, zero))
+    lvx, lvy = [vx], [vy]  # one body: the puck, as index 0 of the solver's body lists
     for _ in range(cfg.velocity_iterations):
-        for con in cons:
-            nx, ny, nm, bias, ni, ti = con
-            tx, ty = ny, -nx
-            vt = vx * tx + vy * ty
-            max_f = mu * ni
-            new_t = jnp.clip(ti - nm * vt, -max_f, max_f)
-            lam = new_t - ti
-            vx = vx + inv_mass * lam * tx
-            vy = vy + inv_mass * lam * ty
-            vn = vx * nx + vy * ny
-            new_n = jnp.maximum(ni - nm * (vn - bias), 0.0)
-            lam = new_n - ni
-            vx = vx + inv_mass * lam * nx
-            vy = vy + inv_mass * lam * ny
-            con[4], con[5] = new_n, new_t
+        cons = [solve_contact(cfg, c, lvx, lvy, [inv_mass]) for c in cons]
+    vx, vy = lvx[0], lvy[0]
 
     # Integrate the rest of the frame, with Box2D's travel cap.
     h = (1.0 - alpha) * jnp.float32(cfg.dt)
