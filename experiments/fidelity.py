@@ -21,17 +21,17 @@ from physim.box2d_reference import box2d_rollout
 from physim.scenes import random_scenes, spread_scenes
 
 
-def scene_errors(cfg, sc, progress=False) -> np.ndarray:
-    """[N, T] largest puck position error per scene and frame (metres)."""
+def scene_errors(cfg, sc, progress=False):
+    """Per scene and frame the largest puck position error (metres) against pybox2d, [N, T],
+    and pybox2d's positions [N, T, 4, 2]."""
     s = physim.PuckState(pos=jnp.asarray(sc.pos, jnp.float32),
                          vel=jnp.asarray(sc.vel, jnp.float32))
     traj = np.asarray(physim.rollout(cfg, s, sc.masses, sc.forces, sc.obj, sc.path).pos)
-    out = []
-    for k in tqdm(range(sc.n), disable=not progress, desc="pybox2d"):
-        bp, _ = box2d_rollout(cfg, sc.pos[k], sc.vel[k], sc.masses[k], sc.forces[k],
-                              sc.obj[k], sc.path[k])
-        out.append(np.linalg.norm(traj[:, k] - bp, axis=-1).max(-1))
-    return np.array(out)
+    ref = np.stack([box2d_rollout(cfg, sc.pos[k], sc.vel[k], sc.masses[k], sc.forces[k],
+                                  sc.obj[k], sc.path[k])[0]
+                    for k in tqdm(range(sc.n), disable=not progress, desc="pybox2d")])
+    errs = np.linalg.norm(np.swapaxes(traj, 0, 1) - ref, axis=-1).max(-1)
+    return errs, ref
 
 
 def main(argv=None):
@@ -43,7 +43,7 @@ def main(argv=None):
     if args.scenes < 1:
         ap.error("--scenes must be >= 1")
     make = random_scenes if args.kind == "random" else spread_scenes
-    errs = scene_errors(physim.WorldConfig(), make(args.seed, args.scenes), progress=True)
+    errs, _ = scene_errors(physim.WorldConfig(), make(args.seed, args.scenes), progress=True)
     worst = errs.max(1)
     q = [0.5, 0.75, 0.9, 0.95, 0.99, 1.0]
     print(json.dumps({

@@ -38,6 +38,7 @@ class Params(NamedTuple):
     """Per-world parameters in the same layout."""
 
     inv_mass: tuple  # 4 x [B]
+    mass: tuple  # 4 x [B]
     strength: dict  # (i, j) -> [B]
 
 
@@ -70,6 +71,7 @@ def to_params(masses, forces) -> Params:
     masses = masses.astype(jnp.float32)
     return Params(
         inv_mass=tuple(1.0 / masses[:, k] for k in range(N_PUCKS)),
+        mass=tuple(masses[:, k] for k in range(N_PUCKS)),
         strength={(i, j): forces[:, i, j].astype(jnp.float32) for i, j in PAIRS},
     )
 
@@ -78,7 +80,7 @@ def frame(cfg: WorldConfig, x: Soa, prm: Params, obj, cursor_x, cursor_y) -> Soa
     """One frame in Box2D 2.3 order. obj: int [B] (0 none, k = puck k-1); cursor: [B] each."""
     h = jnp.float32(cfg.dt)
     inv_m = prm.inv_mass
-    masses = tuple(1.0 / im for im in inv_m)
+    masses = prm.mass
     px, py = x.px, x.py
     controlled = tuple(obj == k + 1 for k in range(N_PUCKS))
 

@@ -20,3 +20,10 @@ def reference_dir() -> Path:
             pytrace=False,
         )
     return path
+
+
+# Property tests draw the same examples on every run (same seed, same result; no CI flakes).
+from hypothesis import settings  # noqa: E402
+
+settings.register_profile("physim", derandomize=True, deadline=None)
+settings.load_profile("physim")

@@ -2,12 +2,11 @@
 
 import dataclasses
 
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import physim
-from physim.box2d_reference import box2d_rollout
+from experiments.fidelity import scene_errors
 from physim.scenes import random_scenes, spread_scenes
 
 CFG = physim.WorldConfig()
@@ -15,24 +14,17 @@ CFG = physim.WorldConfig()
 
 def _errors(cfg, sc):
     """Per scene and frame, the largest puck position error against pybox2d: [N, T] metres,
-    and whether pybox2d's scene had any contact."""
-    s = physim.PuckState(pos=jnp.asarray(sc.pos, jnp.float32),
-                         vel=jnp.asarray(sc.vel, jnp.float32))
-    traj = np.asarray(physim.rollout(cfg, s, sc.masses, sc.forces, sc.obj, sc.path).pos)
-    errs, contact = [], []
-    for k in range(sc.n):
-        bp, _ = box2d_rollout(cfg, sc.pos[k], sc.vel[k], sc.masses[k], sc.forces[k],
-                              sc.obj[k], sc.path[k])
-        errs.append(np.linalg.norm(traj[:, k] - bp, axis=-1).max(-1))
-        allp = np.concatenate([sc.pos[k][None], bp])
-        d = np.linalg.norm(allp[:, :, None] - allp[:, None], axis=-1)
-        d[:, np.arange(4), np.arange(4)] = np.inf
-        x0, x1, y0, y1 = cfg.interior
-        wall = np.minimum.reduce([allp[..., 0] - x0, x1 - allp[..., 0],
-                                  allp[..., 1] - y0, y1 - allp[..., 1]])
-        contact.append(d.min() <= 2 * cfg.radius + 0.02 or
-                       wall.min() <= cfg.radius + cfg.polygon_radius + 0.02)
-    return np.array(errs), np.array(contact)
+    and whether pybox2d's scene had any contact (or came within 2 cm of one)."""
+    errs, ref = scene_errors(cfg, sc)
+    allp = np.concatenate([sc.pos[:, None], ref], 1)  # [N, T + 1, 4, 2]
+    d = np.linalg.norm(allp[:, :, :, None] - allp[:, :, None], axis=-1)
+    d[..., np.arange(4), np.arange(4)] = np.inf
+    x0, x1, y0, y1 = cfg.interior
+    wall = np.minimum.reduce([allp[..., 0] - x0, x1 - allp[..., 0],
+                              allp[..., 1] - y0, y1 - allp[..., 1]])
+    contact = ((d.min((1, 2, 3)) <= 2 * cfg.radius + 0.02) |
+               (wall.min((1, 2)) <= cfg.radius + cfg.polygon_radius + 0.02))
+    return errs, contact
 
 
 def test_contact_free_scenes_agree_to_0p1mm_every_frame():

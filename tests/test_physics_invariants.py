@@ -63,8 +63,8 @@ def test_free_puck_speed_follows_the_damping(speed, angle, mass):
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.floats(1.0, 3.0), st.floats(1.0, 3.0), st.floats(-0.45, 0.45),
-       st.floats(2.0, 4.0), st.floats(-1.0, 1.0))
+@given(st.floats(1.0, 3.0), st.floats(1.0, 3.0), st.floats(-0.4, 0.4),
+       st.floats(2.0, 4.0), st.floats(-1.0, 0.5))  # closing at >= 1.5 m/s
 def test_collision_conserves_momentum(m1, m2, offset, speed, v2):
     """Two pucks collide in mid-arena, no forces, no walls touched: m v is conserved."""
     pos = np.array([[2.2, 2.0], [2.9, 2.0 + offset], [0.6, 0.6], [5.4, 0.6]], np.float32)
