@@ -13,6 +13,7 @@ island search, which depends on creation history; this fixed order is a document
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple, Optional
 
 import jax
@@ -179,6 +180,21 @@ def when_any(active, fn, operands):
     return jax.lax.cond(jnp.any(active), fn, lambda o: o, operands)
 
 
+def _groups(contacts):
+    """Consecutive contacts solved under one branch: each puck pair alone, and each puck's
+    four walls together (a puck rarely touches two walls, so one test covers all four)."""
+    groups, walls_of = [], {}
+    for n, c in enumerate(contacts):
+        if c.a is None:
+            if c.b not in walls_of:
+                walls_of[c.b] = []
+                groups.append(walls_of[c.b])
+            walls_of[c.b].append(n)
+        else:
+            groups.append([n])
+    return groups
+
+
 def solve_velocity(cfg: WorldConfig, contacts, vx, vy, inv_mass, iterations: int):
     """Sequential impulses over all contacts (b2ContactSolver::SolveVelocityConstraints).
 
@@ -186,23 +202,30 @@ def solve_velocity(cfg: WorldConfig, contacts, vx, vy, inv_mass, iterations: int
     """
     vx, vy = list(vx), list(vy)
     contacts = list(contacts)
+    groups = _groups(contacts)
     for _ in range(iterations):
-        for n, c in enumerate(contacts):
-            ids = _bodies(c)
+        for group in groups:
+            ids = sorted({b for n in group for b in _bodies(contacts[n])})
 
-            def one(ops, c=c, ids=ids):
-                bx, by, ni, ti = ops
-                lx, ly = list(vx), list(vy)
+            def run(ops, group=group, ids=ids):
+                bx, by, imps = ops
+                lx, ly = [None] * N_PUCKS, [None] * N_PUCKS
                 for k, b in enumerate(ids):
                     lx[b], ly[b] = bx[k], by[k]
-                c2 = solve_contact(cfg, c._replace(ni=ni, ti=ti), lx, ly, inv_mass)
-                return ([lx[b] for b in ids], [ly[b] for b in ids], c2.ni, c2.ti)
+                out = []
+                for n, (ni, ti) in zip(group, imps):
+                    c2 = solve_contact(cfg, contacts[n]._replace(ni=ni, ti=ti), lx, ly, inv_mass)
+                    out.append((c2.ni, c2.ti))
+                return [lx[b] for b in ids], [ly[b] for b in ids], out
 
-            bx, by, ni, ti = when_any(c.active, one,
-                                      ([vx[b] for b in ids], [vy[b] for b in ids], c.ni, c.ti))
+            active = functools.reduce(jnp.logical_or, [contacts[n].active for n in group])
+            bx, by, imps = when_any(active, run, ([vx[b] for b in ids], [vy[b] for b in ids],
+                                                  [(contacts[n].ni, contacts[n].ti)
+                                                   for n in group]))
             for k, b in enumerate(ids):
                 vx[b], vy[b] = bx[k], by[k]
-            contacts[n] = c._replace(ni=ni, ti=ti)
+            for n, (ni, ti) in zip(group, imps):
+                contacts[n] = contacts[n]._replace(ni=ni, ti=ti)
     return tuple(vx), tuple(vy), contacts
 
 
@@ -229,22 +252,50 @@ def _island_min(per_puck, lab):
     return out
 
 
-def solve_position(cfg: WorldConfig, px, py, inv_mass, pair_touch, wall_touch, iterations: int,
-                   baumgarte: float):
+def pair_position_fix(cfg: WorldConfig, xi, yi, xj, yj, im_i, im_j, act):
+    """One puck-pair contact of the position solver: (xi, yi, xj, yj, separation or 0)."""
+    slop = jnp.float32(cfg.linear_slop)
+    r = jnp.float32(cfg.radius)
+    dx = xj - xi
+    dy = yj - yi
+    length = jnp.sqrt(dx * dx + dy * dy)
+    inv = jnp.where(length < EPS, 1.0, 1.0 / jnp.where(length < EPS, 1.0, length))
+    nx, ny = dx * inv, dy * inv  # b2Vec2::Normalize leaves a tiny vector as it is
+    sep = (dx * nx + dy * ny - r) - r  # Box2D subtracts radiusA, then radiusB
+    corr = jnp.clip(jnp.float32(cfg.baumgarte) * (sep + slop),
+                    -jnp.float32(cfg.max_linear_correction), 0.0)
+    imp = jnp.where(act, -corr / (im_i + im_j), 0.0)
+    return (xi - im_i * imp * nx, yi - im_i * imp * ny, xj + im_j * imp * nx,
+            yj + im_j * imp * ny, jnp.where(act, sep, 0.0))
+
+
+def wall_position_fix(cfg: WorldConfig, w: int, x, y, im, act):
+    """One puck-wall contact of the position solver: (x, y, separation or 0)."""
+    wnx, wny, off = walls(cfg)[w]
+    slop = jnp.float32(cfg.linear_slop)
+    sep = (wnx * x + wny * y - off - jnp.float32(cfg.polygon_radius)) - jnp.float32(cfg.radius)
+    corr = jnp.clip(jnp.float32(cfg.baumgarte) * (sep + slop),
+                    -jnp.float32(cfg.max_linear_correction), 0.0)
+    imp = jnp.where(act, -corr / im, 0.0)
+    return x + im * imp * wnx, y + im * imp * wny, jnp.where(act, sep, 0.0)
+
+
+def island_done(cfg: WorldConfig, done, min_sep, lab):
+    """Box2D's early exit: an island is solved once its smallest separation >= -3 slop."""
+    island_min = _island_min(min_sep, lab)
+    return [done[k] | (island_min[k] >= -3.0 * jnp.float32(cfg.linear_slop))
+            for k in range(N_PUCKS)]
+
+
+def solve_position(cfg: WorldConfig, px, py, inv_mass, pair_touch, wall_touch, iterations: int):
     """Box2D's position solver (SolvePositionConstraints), per island with its early exit.
 
     Every island iterates until the smallest separation it saw in an iteration is
     >= -3 linear_slop, at most ``iterations`` times. Returns (px, py).
     """
-    slop = jnp.float32(cfg.linear_slop)
-    beta = jnp.float32(baumgarte)
-    max_c = jnp.float32(cfg.max_linear_correction)
-    r = jnp.float32(cfg.radius)
-    skin = jnp.float32(cfg.polygon_radius)
     lab = islands(pair_touch)
     px, py = list(px), list(py)
     done = [jnp.zeros(px[0].shape, bool) for _ in range(N_PUCKS)]
-
     for _ in range(iterations):
         min_sep = [jnp.zeros_like(px[0]) for _ in range(N_PUCKS)]
         for c, (i, j) in enumerate(PAIRS):
@@ -252,35 +303,23 @@ def solve_position(cfg: WorldConfig, px, py, inv_mass, pair_touch, wall_touch, i
 
             def fix(ops, i=i, j=j, act=act):
                 xi, yi, xj, yj, ms_i, ms_j = ops
-                dx = xj - xi
-                dy = yj - yi
-                length = jnp.sqrt(dx * dx + dy * dy)
-                inv = jnp.where(length < EPS, 1.0, 1.0 / jnp.where(length < EPS, 1.0, length))
-                nx, ny = dx * inv, dy * inv  # b2Vec2::Normalize leaves a tiny vector as it is
-                sep = (dx * nx + dy * ny - r) - r  # Box2D subtracts radiusA, then radiusB
-                corr = jnp.clip(beta * (sep + slop), -max_c, 0.0)
-                k = inv_mass[i] + inv_mass[j]
-                imp = jnp.where(act, -corr / k, 0.0)
-                s = jnp.where(act, sep, 0.0)
-                return (xi - inv_mass[i] * imp * nx, yi - inv_mass[i] * imp * ny,
-                        xj + inv_mass[j] * imp * nx, yj + inv_mass[j] * imp * ny,
-                        jnp.minimum(ms_i, s), jnp.minimum(ms_j, s))
+                xi, yi, xj, yj, s = pair_position_fix(cfg, xi, yi, xj, yj, inv_mass[i],
+                                                      inv_mass[j], act)
+                return xi, yi, xj, yj, jnp.minimum(ms_i, s), jnp.minimum(ms_j, s)
 
             px[i], py[i], px[j], py[j], min_sep[i], min_sep[j] = when_any(
                 act, fix, (px[i], py[i], px[j], py[j], min_sep[i], min_sep[j]))
         for k in range(N_PUCKS):
-            for w, (wnx, wny, off) in enumerate(walls(cfg)):
-                act = wall_touch[k][w] & ~done[k]
+            acts = [wall_touch[k][w] & ~done[k] for w in range(N_WALLS)]
 
-                def fix(ops, k=k, wnx=wnx, wny=wny, off=off, act=act):
-                    x, y, ms = ops
-                    sep = (wnx * x + wny * y - off - skin) - r
-                    corr = jnp.clip(beta * (sep + slop), -max_c, 0.0)
-                    imp = jnp.where(act, -corr / inv_mass[k], 0.0)
-                    return (x + inv_mass[k] * imp * wnx, y + inv_mass[k] * imp * wny,
-                            jnp.minimum(ms, jnp.where(act, sep, 0.0)))
+            def fix(ops, k=k, acts=acts):
+                x, y, ms = ops
+                for w in range(N_WALLS):
+                    x, y, s = wall_position_fix(cfg, w, x, y, inv_mass[k], acts[w])
+                    ms = jnp.minimum(ms, s)
+                return x, y, ms
 
-                px[k], py[k], min_sep[k] = when_any(act, fix, (px[k], py[k], min_sep[k]))
-        island_min = _island_min(min_sep, lab)
-        done = [done[k] | (island_min[k] >= -3.0 * slop) for k in range(N_PUCKS)]
+            px[k], py[k], min_sep[k] = when_any(functools.reduce(jnp.logical_or, acts), fix,
+                                                (px[k], py[k], min_sep[k]))
+        done = island_done(cfg, done, min_sep, lab)
     return tuple(px), tuple(py)

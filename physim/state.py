@@ -33,13 +33,16 @@ class PuckState:
 
     def with_solver_state(self) -> "PuckState":
         """The same state with explicit zero impulses where they were None (for lax.scan carries)."""
-        batch = jnp.shape(self.pos)[:-2]
+        pos = jnp.asarray(self.pos, jnp.float32)
+        batch = pos.shape[:-2]
+        # zeros derived from pos, so that they vary over a shard_map axis as pos does
+        zero = jnp.zeros_like(pos[..., :1, :1])
         pair = self.pair_impulse
         wall = self.wall_impulse
         if pair is None:
-            pair = jnp.zeros(batch + (N_PAIRS, 2), jnp.float32)
+            pair = jnp.broadcast_to(zero, batch + (N_PAIRS, 2))
         if wall is None:
-            wall = jnp.zeros(batch + (N_PUCKS, N_WALLS, 2), jnp.float32)
+            wall = jnp.broadcast_to(zero[..., None], batch + (N_PUCKS, N_WALLS, 2))
         return self.replace(pos=jnp.asarray(self.pos, jnp.float32),
                             vel=jnp.asarray(self.vel, jnp.float32),
                             pair_impulse=pair, wall_impulse=wall)
