@@ -7,7 +7,11 @@ with the same force and control semantics (``physim.box2d_reference``), one worl
 "fresh" builds a new world per rollout, as the paper's code did; "bare" only steps one world.
 
     python -m experiments.benchmark [--episodes 1 8 32] [--repeats 5] [--box2d-rollouts 200]
+                                    [--host-devices 2]
 
+physim runs data-parallel over all local devices (``physim.parallel``). On a CPU, JAX sees
+one device unless XLA is told to split the host: the benchmark measures that setting too,
+in a child process started with ``XLA_FLAGS=--xla_force_host_platform_device_count=N``.
 Prints one JSON line: rates (medians over repeats) and ratios against pybox2d.
 """
 
@@ -15,7 +19,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
+import subprocess
+import sys
 import time
 
 import jax
@@ -27,7 +34,7 @@ from physim.box2d_reference import Box2DWorld, box2d_rollout
 from physim.conditions import draw_reference
 from physim.scenes import _paths
 from physim.state import PuckState
-from physim.stepper import rollout_flat
+from physim.parallel import rollout_sharded
 
 T = 40
 
@@ -53,7 +60,7 @@ def workload(n_episodes: int, seed: int = 0):
 
 def time_physim(cfg, n_episodes: int, repeats: int):
     flat, _, _ = workload(n_episodes)
-    fn = jax.jit(lambda *a: rollout_flat(cfg, *a)[1][0], static_argnums=())
+    fn = lambda *a: rollout_sharded(cfg, *a)[0]  # noqa: E731
     t0 = time.perf_counter()
     jax.block_until_ready(fn(*flat))
     compile_s = time.perf_counter() - t0
@@ -94,26 +101,52 @@ def main(argv=None):
     ap.add_argument("--episodes", type=int, nargs="+", default=[1, 8, 32])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--box2d-rollouts", type=int, default=200)
+    ap.add_argument("--host-devices", type=int, default=2,
+                    help="also measure physim on this many forced host devices (0: skip)")
+    ap.add_argument("--physim-only", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if any(e < 1 for e in args.episodes) or args.repeats < 1 or args.box2d_rollouts < 1:
         ap.error("--episodes, --repeats and --box2d-rollouts must be positive")
     cfg = physim.WorldConfig()
-    fresh, bare = time_box2d(cfg, args.box2d_rollouts)
     rates, compiles = {}, {}
     for e in args.episodes:
         rates[e], compiles[e] = time_physim(cfg, e, args.repeats)
-    best = max(rates, key=rates.get)
-    print(json.dumps({
-        "workload": f"1024 hypotheses x E episodes, {T}-frame rollouts, one controlled puck",
-        "device": str(jax.devices()[0]), "n_devices": jax.device_count(),
-        "physim_steps_per_s": {str(e): round(r) for e, r in rates.items()},
-        "physim_compile_s": {str(e): round(c, 2) for e, c in compiles.items()},
+    physim_out = {"n_devices": jax.device_count(),
+                  "physim_steps_per_s": {str(e): round(r) for e, r in rates.items()},
+                  "physim_compile_s": {str(e): round(c, 2) for e, c in compiles.items()}}
+    if args.physim_only:
+        print(json.dumps(physim_out))
+        return
+    out = {"workload": f"1024 hypotheses x E episodes, {T}-frame rollouts, one controlled puck",
+           "device": str(jax.devices()[0]), **physim_out}
+    best = {"rate": max(rates.values()), "E": max(rates, key=rates.get),
+            "devices": jax.device_count()}
+    if args.host_devices > jax.device_count():
+        child = _child(args, args.host_devices)
+        out[f"physim_steps_per_s_{args.host_devices}_host_devices"] = child["physim_steps_per_s"]
+        for e, r in child["physim_steps_per_s"].items():
+            if r > best["rate"]:
+                best = {"rate": r, "E": int(e), "devices": args.host_devices}
+    fresh, bare = time_box2d(cfg, args.box2d_rollouts)
+    out.update({
         "box2d_fresh_world_steps_per_s": round(fresh),
         "box2d_bare_steps_per_s": round(bare),
-        "best_E": best,
-        "ratio_vs_box2d_fresh": round(rates[best] / fresh, 1),
-        "ratio_vs_box2d_bare": round(rates[best] / bare, 1),
-    }))
+        "best": {"E": best["E"], "devices": best["devices"], "steps_per_s": round(best["rate"])},
+        "ratio_vs_box2d_fresh": round(best["rate"] / fresh, 1),
+        "ratio_vs_box2d_bare": round(best["rate"] / bare, 1),
+    })
+    print(json.dumps(out))
+
+
+def _child(args, n_devices: int) -> dict:
+    """Run the physim half of the benchmark on n forced host devices; its JSON."""
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") +
+                        f" --xla_force_host_platform_device_count={n_devices}").strip()
+    cmd = [sys.executable, "-m", "experiments.benchmark", "--physim-only", "--host-devices", "0",
+           "--repeats", str(args.repeats), "--episodes", *map(str, args.episodes)]
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+    return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 if __name__ == "__main__":

@@ -39,8 +39,8 @@ class WorldConfig:
     max_toi_events: int = 2
     # Performance only (results do not depend on it): rollouts run the batch in blocks of this
     # many worlds, one after another; within a block, the worlds that touch something are
-    # gathered for the contact solver. Measured best on a 2-core CPU: 8192 (see the README).
-    block_size: int = 8192
+    # gathered for the contact solver. Larger was faster on a 2-core CPU (README, Speed).
+    block_size: int = 32768
 
     @property
     def control_gain(self) -> float:
