@@ -117,7 +117,7 @@ def frame(cfg: WorldConfig, x: Soa, prm: Params, obj, cursor_x, cursor_y) -> Soa
         vx, vy, cons = C.solve_velocity(cfg, cons, vx, vy, inv_m, cfg.velocity_iterations)
         nx, ny, nvx, nvy = _integrate(cfg, px, py, vx, vy)
         nx, ny = C.solve_position(cfg, nx, ny, inv_m, pair_touch, wall_touch,
-                                  cfg.position_iterations, cfg.baumgarte)
+                                  cfg.position_iterations)
         pair_imp = tuple((c.ni, c.ti) for c in cons[:N_PAIRS])
         wc = cons[N_PAIRS:]
         wall_imp = tuple(tuple((wc[k * N_WALLS + w].ni, wc[k * N_WALLS + w].ti)
