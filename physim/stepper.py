@@ -16,6 +16,7 @@ import jax.numpy as jnp
 
 from physim import contacts as C
 from physim import toi
+from physim.batching import STATE_TRAILING, flatten_batch, self_batching
 from physim.compaction import on_subset
 from physim.config import WorldConfig
 from physim.forces import cursor_impulse, pair_forces
@@ -149,24 +150,12 @@ def _integrate(cfg: WorldConfig, px, py, vx, vy):
 
 def _broadcast(s: PuckState, masses, forces, obj, cursor, cursor_axes: int):
     """Broadcast all inputs to one batch shape and flatten it: returns (batch, flat inputs)."""
-    s = s.with_solver_state()
-    masses = jnp.asarray(masses, jnp.float32)
-    forces = jnp.asarray(forces, jnp.float32)
-    obj = jnp.asarray(obj, jnp.int32)
-    cursor = jnp.asarray(cursor, jnp.float32)
-    batch = jnp.broadcast_shapes(s.pos.shape[:-2], s.vel.shape[:-2], masses.shape[:-1],
-                                 forces.shape[:-2], obj.shape, cursor.shape[:-cursor_axes])
-    n = 1
-    for d in batch:
-        n *= d
-
-    def flat(a, trailing):
-        a = jnp.broadcast_to(a, batch + a.shape[a.ndim - trailing:])
-        return a.reshape((n,) + a.shape[len(batch):])
-
-    s = PuckState(pos=flat(s.pos, 2), vel=flat(s.vel, 2), pair_impulse=flat(s.pair_impulse, 2),
-                  wall_impulse=flat(s.wall_impulse, 3))
-    return batch, s, flat(masses, 1), flat(forces, 2), flat(obj, 0), flat(cursor, cursor_axes)
+    args = (s.with_solver_state(), jnp.asarray(masses, jnp.float32),
+            jnp.asarray(forces, jnp.float32), jnp.asarray(obj, jnp.int32),
+            jnp.asarray(cursor, jnp.float32))
+    trailing = jax.tree_util.tree_leaves(STATE_TRAILING) + [1, 2, 0, cursor_axes]
+    batch, flat = flatten_batch(args, trailing)
+    return (batch,) + tuple(flat)
 
 
 def _unflatten(batch, s: PuckState, lead=()):
@@ -237,46 +226,15 @@ def _rollout(cfg: WorldConfig, s, masses, forces, obj, cursor_path):
     return PuckState(pos=shape(pos), vel=shape(vel))
 
 
-# --- vmap: the batched implementation is its own batching rule ------------------------------
-# Under jax.vmap a lax.cond with a batched predicate becomes a select that runs both branches
-# and lets XLA fuse the whole solver into one huge chain. Since step and rollout already take
-# any leading batch axes, their vmap rule simply moves the mapped axis in front of the batch
-# axes and calls them again: vmap costs nothing and the branches stay real.
-
-_STATE_TRAILING = PuckState(pos=2, vel=2, pair_impulse=2, wall_impulse=3)
-
-
-def _lift(args, batched, trailing):
-    """Give each batched leaf singleton axes after the mapped axis 0, so that every leaf's own
-    batch axes stay right-aligned with the others' (numpy broadcasting) under the new axis."""
-    leaves, tdef = jax.tree_util.tree_flatten(args)
-    assert len(leaves) == len(batched) == len(trailing)
-    own = [x.ndim - t - int(b) for x, b, t in zip(leaves, batched, trailing)]
-    rank = max(own)
-    out = [x.reshape(x.shape[:1] + (1,) * (rank - r) + x.shape[1:]) if b else x
-           for x, b, r in zip(leaves, batched, own)]
-    return jax.tree_util.tree_unflatten(tdef, out)
+# Under jax.vmap, step and rollout are their own batching rule (physim.batching): a vmapped
+# call is the batched call with one more leading axis, and the lax.cond branches stay real.
 
 
 @functools.lru_cache(maxsize=None)
 def _vmappable(cfg: WorldConfig, kind: str):
-    impl, path_axes, time_axis = (_step, 1, False) if kind == "step" else (_rollout, 2, True)
-
-    @jax.custom_batching.custom_vmap
-    def fn(s, masses, forces, obj, cursor):
-        return impl(cfg, s, masses, forces, obj, cursor)
-
-    @fn.def_vmap
-    def rule(axis_size, in_batched, s, masses, forces, obj, cursor):
-        args = (s, masses, forces, obj, cursor)
-        trailing = jax.tree_util.tree_leaves(_STATE_TRAILING) + [1, 2, 0, path_axes]
-        lifted = _lift(args, jax.tree_util.tree_leaves(in_batched), trailing)
-        out = fn(*lifted)
-        if time_axis:
-            out = jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, 1, 0), out)
-        return out, jax.tree_util.tree_map(lambda _: True, out)
-
-    return fn
+    impl, path_axes, out_axis = (_step, 1, 0) if kind == "step" else (_rollout, 2, 1)
+    trailing = jax.tree_util.tree_leaves(STATE_TRAILING) + [1, 2, 0, path_axes]
+    return self_batching(functools.partial(impl, cfg), trailing, mapped_out_axis=out_axis)
 
 
 def _arrays(s: PuckState, masses, forces, obj, cursor):

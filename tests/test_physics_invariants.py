@@ -1,6 +1,5 @@
 """Property tests of the physics (hypothesis): finiteness, confinement, damping, momentum."""
 
-import jax.numpy as jnp
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st

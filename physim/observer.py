@@ -1,0 +1,447 @@
+"""The Bayesian observer (SPEC section 4): likelihoods, posterior, marginals, entropies, rewards.
+
+For one action of T frames the observed (true) world is simulated continuously; every
+``resync_frames`` frames each hypothesis w restarts from the *observed* state at the start of
+that window, warm-start impulses included, and follows the same cursor path. Hence the true
+hypothesis reproduces the observation bit for bit and gets the largest possible likelihood
+(log-likelihood 0). Per frame t and puck k the simulated and observed velocities are compared
+through speed m = |v| and direction phi = atan2(vy, vx):
+
+    e[t, k] = (m_sim - m_obs)^2 / var_speed + wrap(phi_sim - phi_obs)^2 / var_angle,
+
+with wrap() into (-pi, pi]. With W windows (W = ceil(T / resync_frames)) and frames t in
+window w:
+
+* ``pooling="product"`` (paper Eq. 1, default):
+      log p(o | w) = -(beta / 2) * sum_{t, k} e[t, k];
+* ``pooling="mean"`` (the reference averaged per-puck likelihoods):
+      log p(o | w) = sum_w log( (1/4) sum_k exp(-(beta / 2) * sum_{t in w} e[t, k]) ),
+  i.e. per window the mean over pucks of each puck's likelihood over that window, windows
+  multiplied. With ``resync_frames >= n_frames`` (one window, the reference's setting) this is
+  exactly the reference's per-action mean of per-puck likelihoods.
+
+The posterior over the H = M * F hypotheses (flat index h = mass_index * F + force_index) is
+kept in log space and renormalised after every action (log-softmax). Marginals are taken with
+logsumexp over the [M, F] reshaped posterior; entropies are in bits. The reward of an action is
+the drop of the target marginal's entropy; the same drop of the other marginal is the
+"mismatched" reward. Both are computed on every action; :func:`target_rewards` picks them.
+
+Physics cost: one batched ``rollout_flat`` call per window covers, for every episode, the
+observed world (row 0) and all H hypotheses (rows 1..H) together, i.e. E * (H + 1) worlds.
+The windows run in a ``lax.scan``. Every array argument may carry leading episode axes (they
+broadcast); under ``jax.vmap`` the physics uses its own batching rule (the batched call again,
+as ``physim.stepper`` does) so that vmapping over episodes stays one flat physics batch with
+real branches.
+
+Public API:
+
+* :class:`ObserverConfig` (frozen, static), :class:`SpaceArrays` (hypotheses as arrays),
+  :class:`ObserverState` (posterior and cached entropies);
+* :func:`space_arrays`, :func:`init_observer`, :func:`observe_passive`, :func:`observe_action`,
+  :func:`target_rewards`, :func:`check_target`;
+* building blocks: :func:`speed_direction`, :func:`wrap_angle`, :func:`observation_features`,
+  :func:`simulate_windows`, :func:`pool_log_likelihood`, :func:`update_posterior`,
+  :func:`marginals`, :func:`entropy_bits`, :func:`posterior_summary`, :func:`map_hypothesis`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import Union
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from physim.batching import STATE_TRAILING, flatten_batch, self_batching
+from physim.config import WorldConfig
+from physim.hypotheses import HypothesisSpace
+from physim.state import N_PUCKS, PuckState
+from physim.stepper import rollout_flat
+from physim.validation import check_inputs
+
+POOLINGS = ("product", "mean")
+TARGETS = ("mass", "force")
+TWO_PI = 2.0 * math.pi
+LN2 = math.log(2.0)
+
+
+# --- configuration and state ----------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class ObserverConfig:
+    """Static settings of the observer (SPEC section 4). Hashable: a jit static argument.
+
+    resync_frames: hypotheses restart from the observed state every this many frames
+        (10 = 1/6 s, paper footnote 3; >= n_frames gives one window per action, the reference).
+    beta: likelihood scale (1/50).
+    var_speed, var_angle: the variances sigma_m^2 and sigma_phi^2 of Eq. 1.
+    pooling: "product" (paper Eq. 1) or "mean" (reference; see the module docstring).
+    n_frames: frames per action, T.
+    """
+
+    resync_frames: int = 10
+    beta: float = 1.0 / 50.0
+    var_speed: float = 0.2758276
+    var_angle: float = 0.6542066
+    pooling: str = "product"
+    n_frames: int = 40
+
+    def __post_init__(self):
+        if self.pooling not in POOLINGS:
+            raise ValueError(f"ObserverConfig.pooling must be one of {POOLINGS}, "
+                             f"got {self.pooling!r}")
+        for name in ("resync_frames", "n_frames"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"ObserverConfig.{name} must be an int >= 1, got {v!r}")
+        if not (math.isfinite(self.beta) and self.beta >= 0):
+            raise ValueError(f"ObserverConfig.beta must be finite and >= 0, got {self.beta!r}")
+        for name in ("var_speed", "var_angle"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"ObserverConfig.{name} must be finite and > 0, got {v!r}")
+
+    @property
+    def window_frames(self) -> int:
+        """Frames per window: min(resync_frames, n_frames)."""
+        return min(self.resync_frames, self.n_frames)
+
+    @property
+    def n_windows(self) -> int:
+        """W = ceil(n_frames / window_frames); the last window is shorter if it does not divide."""
+        return -(-self.n_frames // self.window_frames)
+
+
+@struct.dataclass
+class SpaceArrays:
+    """A HypothesisSpace as device arrays (a pytree; M and F are static).
+
+    masses: float32 [H, 4] (row h = space.masses[h // F]); forces: float32 [H, 4, 4]
+    (row h = space.forces[h % F]); n_masses = M, n_forces = F, H = M * F.
+    """
+
+    masses: jax.Array
+    forces: jax.Array
+    n_masses: int = struct.field(pytree_node=False)
+    n_forces: int = struct.field(pytree_node=False)
+
+    @property
+    def size(self) -> int:
+        """H = M * F."""
+        return self.n_masses * self.n_forces
+
+
+@struct.dataclass
+class ObserverState:
+    """The observer's belief, for one episode (or any leading episode axes [...]).
+
+    log_posterior: float32 [..., H], normalised (logsumexp over H is 0).
+    mass_entropy, force_entropy: float32 [...], entropies of the two marginals, bits
+        (cached: the next action's rewards are drops from these).
+    n_updates: int32 [...], actions observed so far (the passive window does not count).
+    """
+
+    log_posterior: jax.Array
+    mass_entropy: jax.Array
+    force_entropy: jax.Array
+    n_updates: jax.Array
+
+
+def space_arrays(space: Union[HypothesisSpace, SpaceArrays]) -> SpaceArrays:
+    """The flat hypothesis arrays of ``space`` (h = mass_index * F + force_index)."""
+    if isinstance(space, SpaceArrays):
+        return space
+    if not isinstance(space, HypothesisSpace):
+        raise ValueError(f"space must be a HypothesisSpace or SpaceArrays, "
+                         f"got {type(space).__name__}")
+    return SpaceArrays(masses=jnp.asarray(space.flat_masses(), jnp.float32),
+                       forces=jnp.asarray(space.flat_forces(), jnp.float32),
+                       n_masses=space.n_masses, n_forces=space.n_forces)
+
+
+def init_observer(space: Union[HypothesisSpace, SpaceArrays], batch_shape=()) -> ObserverState:
+    """Uniform prior over the H hypotheses, with leading ``batch_shape`` episode axes."""
+    arrays = space_arrays(space)
+    batch_shape = tuple(batch_shape)
+    h = arrays.size
+    lp = jnp.full(batch_shape + (h,), -math.log(h), jnp.float32)
+    return _summarise(lp, arrays.n_masses, arrays.n_forces, jnp.zeros(batch_shape, jnp.int32))
+
+
+# --- features ----------------------------------------------------------------------------
+
+
+def speed_direction(vel):
+    """Speed m = |v| and direction phi = atan2(vy, vx) in (-pi, pi]: [..., 2] -> ([...], [...])."""
+    vx, vy = vel[..., 0], vel[..., 1]
+    return jnp.sqrt(vx * vx + vy * vy), jnp.arctan2(vy, vx)
+
+
+def wrap_angle(d):
+    """Angles wrapped into (-pi, pi] (0 stays exactly 0): [...] -> [...]."""
+    pi = jnp.float32(math.pi)
+    return pi - jnp.mod(pi - d, jnp.float32(TWO_PI))
+
+
+def observation_features(pos, vel):
+    """The agent's observation: pos, vel [..., 4, 2] -> [..., 4, 4], per puck
+    [m, phi in [0, 2 pi), x, y]."""
+    m, phi = speed_direction(vel)
+    two_pi = jnp.float32(TWO_PI)
+    phi = jnp.where(phi < 0, phi + two_pi, phi)
+    phi = jnp.where(phi >= two_pi, 0.0, phi)  # -tiny + 2 pi rounds to 2 pi in float32
+    return jnp.concatenate([m[..., None], phi[..., None], pos], axis=-1)
+
+
+# --- physics: all windows of one action -----------------------------------------------------
+
+
+def _simulate_flat(cfg: WorldConfig, window: int, world: PuckState, true_masses, true_forces,
+                   obj, path, hyp_masses, hyp_forces):
+    """Flat episodes: world [E, 4, 2] (impulses [E, ...]), true_masses [E, 4], true_forces
+    [E, 4, 4], obj int32 [E], path [E, T, 2], hyp_masses [E, H, 4], hyp_forces [E, H, 4, 4].
+
+    Returns (final world [E] with impulses, observation [E, T, 4, 4], sq_speed [E, W, H, 4],
+    sq_angle [E, W, H, 4]): per window and puck the sums over the window's frames of
+    (m_sim - m_obs)^2 and wrap(phi_sim - phi_obs)^2.
+    """
+    e, h = hyp_masses.shape[:2]
+    g = h + 1  # row 0 of each episode: the observed world; rows 1..H: the hypotheses
+    n_frames = path.shape[1]
+    masses = jnp.concatenate([true_masses[:, None], hyp_masses], 1).reshape(e * g, N_PUCKS)
+    forces = jnp.concatenate([true_forces[:, None], hyp_forces], 1).reshape(
+        e * g, N_PUCKS, N_PUCKS)
+    objs = jnp.broadcast_to(obj[:, None], (e, g)).reshape(e * g)
+
+    def spread(a):  # [E, ...] -> [E * G, ...]: every row of an episode gets the same value
+        return jnp.broadcast_to(a[:, None], (e, g) + a.shape[1:]).reshape((e * g,) + a.shape[1:])
+
+    def run_window(s_obs: PuckState, pw):  # pw [E, R, 2]
+        r = pw.shape[1]
+        final, (pos, vel) = rollout_flat(cfg, jax.tree_util.tree_map(spread, s_obs), masses,
+                                         forces, objs, spread(pw))
+        pos = pos.reshape(r, e, g, N_PUCKS, 2)
+        vel = vel.reshape(r, e, g, N_PUCKS, 2)
+        s_next = jax.tree_util.tree_map(lambda a: a.reshape((e, g) + a.shape[1:])[:, 0], final)
+        m, phi = speed_direction(vel)  # [R, E, G, 4]
+        sq_speed = jnp.sum(jnp.square(m[:, :, 1:] - m[:, :, :1]), axis=0)  # [E, H, 4]
+        sq_angle = jnp.sum(jnp.square(wrap_angle(phi[:, :, 1:] - phi[:, :, :1])), axis=0)
+        return s_next, (pos[:, :, 0], vel[:, :, 0], sq_speed, sq_angle)
+
+    n_full, rest = divmod(n_frames, window)
+    paths = path[:, :n_full * window].reshape(e, n_full, window, 2).swapaxes(0, 1)
+    s, (pos, vel, sq_speed, sq_angle) = jax.lax.scan(run_window, world, paths)
+    # [W, R, E, 4, 2] -> [E, W * R, 4, 2]; [W, E, H, 4] -> [E, W, H, 4]
+    pos = jnp.moveaxis(pos, 2, 0).reshape(e, n_full * window, N_PUCKS, 2)
+    vel = jnp.moveaxis(vel, 2, 0).reshape(e, n_full * window, N_PUCKS, 2)
+    sq_speed, sq_angle = jnp.swapaxes(sq_speed, 0, 1), jnp.swapaxes(sq_angle, 0, 1)
+    if rest:
+        s, (p2, v2, ss2, sa2) = run_window(s, path[:, n_full * window:])
+        pos = jnp.concatenate([pos, jnp.swapaxes(p2, 0, 1)], 1)
+        vel = jnp.concatenate([vel, jnp.swapaxes(v2, 0, 1)], 1)
+        sq_speed = jnp.concatenate([sq_speed, ss2[:, None]], 1)
+        sq_angle = jnp.concatenate([sq_angle, sa2[:, None]], 1)
+    return s, observation_features(pos, vel), sq_speed, sq_angle
+
+
+# trailing (non-episode) ranks of the inputs, in argument order (PuckState leaves in field order)
+_IN_TRAILING = (STATE_TRAILING, 1, 2, 0, 2, 2, 3)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _simulate_any(cfg: WorldConfig, window: int, world, true_masses, true_forces, obj, path,
+                  hyp_masses, hyp_forces):
+    """_simulate_flat for any leading episode axes (numpy broadcasting between arguments)."""
+    args = (world, true_masses, true_forces, obj, path, hyp_masses, hyp_forces)
+    batch, flat = flatten_batch(args, jax.tree_util.tree_leaves(_IN_TRAILING))
+    out = _simulate_flat(cfg, window, *flat)
+    return jax.tree_util.tree_map(lambda a: a.reshape(batch + a.shape[1:]), out)
+
+
+@functools.lru_cache(maxsize=None)
+def _simulate_fn(cfg: WorldConfig, window: int):
+    """_simulate_any with a vmap rule: a vmapped call is the same call with one more episode
+    axis (a plain vmap would turn the physics' lax.cond branches into selects: slow to compile
+    and to run)."""
+    return self_batching(functools.partial(_simulate_any, cfg, window),
+                         jax.tree_util.tree_leaves(_IN_TRAILING))
+
+
+def simulate_windows(cfg_world: WorldConfig, cfg_obs: ObserverConfig, world_state: PuckState,
+                     true_masses, true_forces, obj, path, hyp_masses, hyp_forces):
+    """The physics of one action for the observed world and all hypotheses (traceable).
+
+    world_state: PuckState [..., 4, 2] (warm-start impulses used if present); true_masses
+    [..., 4]; true_forces [..., 4, 4]; obj int [...]; path [..., T, 2] with T = cfg_obs.n_frames;
+    hyp_masses [..., H, 4]; hyp_forces [..., H, 4, 4]. Leading axes broadcast.
+
+    Returns (world state after the T frames [...] with impulses, observation [..., T, 4, 4],
+    sq_speed [..., W, H, 4], sq_angle [..., W, H, 4]), see :func:`_simulate_flat`.
+    """
+    args = (world_state.with_solver_state(), jnp.asarray(true_masses, jnp.float32),
+            jnp.asarray(true_forces, jnp.float32), jnp.asarray(obj, jnp.int32),
+            jnp.asarray(path, jnp.float32), jnp.asarray(hyp_masses, jnp.float32),
+            jnp.asarray(hyp_forces, jnp.float32))
+    return _simulate_fn(cfg_world, cfg_obs.window_frames)(*args)
+
+
+# --- likelihood, posterior, entropies -----------------------------------------------------
+
+
+def pool_log_likelihood(cfg_obs: ObserverConfig, sq_speed, sq_angle):
+    """Log-likelihood of each hypothesis from the window sums: [..., W, H, 4] x 2 -> [..., H]."""
+    per_puck = -0.5 * jnp.float32(cfg_obs.beta) * (sq_speed / jnp.float32(cfg_obs.var_speed)
+                                                   + sq_angle / jnp.float32(cfg_obs.var_angle))
+    if cfg_obs.pooling == "product":
+        return jnp.sum(per_puck, axis=(-3, -1))
+    # "mean": per window, log of the mean over pucks of the per-puck likelihood
+    per_window = jax.nn.logsumexp(per_puck, axis=-1) - jnp.float32(math.log(N_PUCKS))
+    return jnp.sum(per_window, axis=-2)
+
+
+def update_posterior(log_posterior, log_likelihood):
+    """Bayes in log space, renormalised: [..., H] x [..., H] -> [..., H]."""
+    return jax.nn.log_softmax(log_posterior + log_likelihood, axis=-1)
+
+
+def entropy_bits(log_p, axis=-1):
+    """Shannon entropy in bits of a normalised log-distribution (0 log 0 = 0)."""
+    p = jnp.exp(log_p)
+    return -jnp.sum(jnp.where(p > 0, p * log_p, 0.0), axis=axis) / jnp.float32(LN2)
+
+
+def marginals(log_posterior, n_masses: int, n_forces: int):
+    """(log mass marginal [..., M], log force marginal [..., F]) of a log posterior [..., M * F].
+
+    Each is renormalised (log-softmax), so it is a distribution to float precision.
+    """
+    grid = log_posterior.reshape(log_posterior.shape[:-1] + (n_masses, n_forces))
+    log_mass = jax.nn.log_softmax(jax.nn.logsumexp(grid, axis=-1), axis=-1)
+    log_force = jax.nn.log_softmax(jax.nn.logsumexp(grid, axis=-2), axis=-1)
+    return log_mass, log_force
+
+
+def _summarise(log_posterior, n_masses, n_forces, n_updates) -> ObserverState:
+    log_mass, log_force = marginals(log_posterior, n_masses, n_forces)
+    return ObserverState(log_posterior=log_posterior, mass_entropy=entropy_bits(log_mass),
+                         force_entropy=entropy_bits(log_force), n_updates=n_updates)
+
+
+def posterior_summary(obs_state: ObserverState, n_masses: int, n_forces: int) -> dict:
+    """posterior [..., H], log marginals [..., M] / [..., F] and their entropies (bits)."""
+    log_mass, log_force = marginals(obs_state.log_posterior, n_masses, n_forces)
+    return dict(posterior=jnp.exp(obs_state.log_posterior), log_mass_marginal=log_mass,
+                log_force_marginal=log_force, mass_entropy=entropy_bits(log_mass),
+                force_entropy=entropy_bits(log_force))
+
+
+def map_hypothesis(obs_state: ObserverState):
+    """int32 [...]: the flat index of the most probable hypothesis."""
+    return jnp.argmax(obs_state.log_posterior, axis=-1).astype(jnp.int32)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def _belief_step(cfg_obs: ObserverConfig, n_masses: int, n_forces: int, obs_state, sq_speed,
+                 sq_angle):
+    log_lik = pool_log_likelihood(cfg_obs, sq_speed, sq_angle)
+    new = _summarise(update_posterior(obs_state.log_posterior, log_lik), n_masses, n_forces,
+                     obs_state.n_updates + 1)
+    info = dict(
+        log_likelihood=log_lik,
+        mass_entropy=new.mass_entropy,
+        force_entropy=new.force_entropy,
+        reward_mass=obs_state.mass_entropy - new.mass_entropy,
+        reward_force=obs_state.force_entropy - new.force_entropy,
+    )
+    return new, info
+
+
+# --- the public steps ----------------------------------------------------------------------
+
+
+def _check_configs(cfg_world, cfg_obs):
+    if not isinstance(cfg_world, WorldConfig):
+        raise ValueError(f"cfg_world must be a physim.WorldConfig, got {type(cfg_world).__name__}")
+    if not isinstance(cfg_obs, ObserverConfig):
+        raise ValueError(f"cfg_obs must be an ObserverConfig, got {type(cfg_obs).__name__}")
+
+
+def observe_action(cfg_world: WorldConfig, cfg_obs: ObserverConfig, space: SpaceArrays,
+                   obs_state: ObserverState, world_state: PuckState, true_masses, true_forces,
+                   obj, path):
+    """Observe one action and update the belief. Pure and traceable (jit with static configs).
+
+    space: SpaceArrays (H = M * F); obs_state: ObserverState [..., H]; world_state: the true
+    world now, PuckState [..., 4, 2] (its warm-start impulses are used, if any);
+    true_masses [..., 4], true_forces [..., 4, 4]: the true hypothesis; obj int [...] (0 none,
+    k = puck k); path [..., T, 2] with T = cfg_obs.n_frames. Leading episode axes broadcast;
+    ``jax.vmap`` over episodes works too.
+
+    Returns (new ObserverState, world state after the action [...] with impulses, info) with
+    info: log_likelihood [..., H], observation [..., T, 4, 4] ([m, phi in [0, 2 pi), x, y] per
+    frame and puck), mass_entropy / force_entropy [...] (after, bits), reward_mass /
+    reward_force [...] (entropy drops of the mass / force marginal; see target_rewards).
+    """
+    _check_configs(cfg_world, cfg_obs)
+    space = space_arrays(space)
+    if not isinstance(obs_state, ObserverState):
+        raise ValueError(f"obs_state must be an ObserverState, got {type(obs_state).__name__}")
+    check_inputs(cfg_world, world_state, true_masses, true_forces, obj, path, path=True)
+    chex.assert_shape(space.masses, (space.size, N_PUCKS))
+    chex.assert_shape(space.forces, (space.size, N_PUCKS, N_PUCKS))
+    chex.assert_shape(obs_state.log_posterior, (..., space.size))
+    chex.assert_shape(path, (..., cfg_obs.n_frames, 2))
+    final, observation, sq_speed, sq_angle = simulate_windows(
+        cfg_world, cfg_obs, world_state, true_masses, true_forces, obj, path, space.masses,
+        space.forces)
+    new_state, info = _belief_step(cfg_obs, space.n_masses, space.n_forces, obs_state, sq_speed,
+                                   sq_angle)
+    info["observation"] = observation
+    return new_state, final, info
+
+
+def observe_passive(cfg_world: WorldConfig, cfg_obs: ObserverConfig, world_state: PuckState,
+                    true_masses, true_forces):
+    """The passive window that starts an episode: T frames with no puck controlled.
+
+    It gives the first observation and does not touch the belief (as in the reference).
+    world_state [..., 4, 2], true_masses [..., 4], true_forces [..., 4, 4]. Returns (world
+    state after the T frames [...] with impulses, observation [..., T, 4, 4]).
+    """
+    _check_configs(cfg_world, cfg_obs)
+    true_masses = jnp.asarray(true_masses, jnp.float32)
+    true_forces = jnp.asarray(true_forces, jnp.float32)
+    path = jnp.zeros((cfg_obs.n_frames, 2), jnp.float32)  # irrelevant: nothing is controlled
+    check_inputs(cfg_world, world_state, true_masses, true_forces, 0, path, path=True)
+    no_masses = jnp.zeros((0, N_PUCKS), jnp.float32)
+    no_forces = jnp.zeros((0, N_PUCKS, N_PUCKS), jnp.float32)
+    final, observation, _, _ = simulate_windows(cfg_world, cfg_obs, world_state, true_masses,
+                                                true_forces, 0, path, no_masses, no_forces)
+    return final, observation
+
+
+def check_target(target: str) -> str:
+    """Host-side: the target property, "mass" or "force"; ValueError otherwise."""
+    if not isinstance(target, str) or target not in TARGETS:
+        raise ValueError(f"unknown target {target!r}: expected one of {TARGETS}")
+    return target
+
+
+def target_rewards(info: dict, target: str):
+    """(reward, mismatched reward) of an action for ``target`` ("mass" or "force")."""
+    check_target(target)
+    other = "force" if target == "mass" else "mass"
+    return info[f"reward_{target}"], info[f"reward_{other}"]
+
+
+def initial_entropy(space: Union[HypothesisSpace, SpaceArrays], target: str) -> float:
+    """Entropy of the uniform prior's target marginal, bits: log2(M) or log2(F)."""
+    check_target(target)
+    arrays = space_arrays(space)
+    return math.log2(arrays.n_masses if target == "mass" else arrays.n_forces)
