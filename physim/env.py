@@ -1,0 +1,284 @@
+"""The active-learning task as a Brax environment (SPEC sections 2-4).
+
+:class:`PhysimEnv` is a ``brax.envs.base.Env``. One episode:
+
+* ``reset(rng)``: pick a start condition (fixed, or uniform over the split, drawn from ``rng``),
+  run the passive window of T frames (nothing controlled; it gives the first observation and
+  does not update the uniform prior), put the cursor at (0, 0).
+* ``step(state, action)``: decode the action (0..644) from the cursor, observe it with the
+  Bayesian observer (:func:`physim.observer.observe_action`), reward = the drop in entropy of
+  the *target* marginal (bits), metrics: ``target_bits`` (the reward) and ``mismatched_bits``
+  (the same drop for the other marginal). ``done`` (float32 0 / 1, as brax does) once the
+  summed target reward reaches ``0.95 *`` the initial target entropy or after 24 actions.
+
+Observation: ``state.obs`` is float32 [640], the last action's (or the passive window's)
+[T=40, 4 pucks, (m, phi in [0, 2 pi), x, y)] flattened in C order; the unflattened [40, 4, 4]
+array is ``state.info["observation"]``.
+
+Where the episode's state lives. Brax's ``AutoResetWrapper`` restores only ``pipeline_state``
+and ``obs`` on ``done`` (never ``info``), so everything ``step`` needs is an
+:class:`EpisodeState` in ``state.pipeline_state`` and ``step`` reads only from there; ``info``
+carries a copy of the same fields after every reset / step (keys below), for reading. After an
+auto-reset ``info`` still shows the finished episode until the next step. As usual with that
+wrapper, an auto-reset restarts from the *same* first state (same condition) that ``reset``
+produced for that batch entry.
+
+``state.info`` keys: ``belief`` (ObserverState), ``log_posterior`` [H], ``world`` (PuckState
+with warm-start impulses), ``cursor`` [2], ``frames`` (int32, frames simulated including the
+passive window), ``n_actions`` (int32), ``cum_reward`` and ``cum_mismatched`` (float32, bits),
+``condition`` (int32 index into the split / condition set), ``true_masses`` [4],
+``true_forces`` [4, 4], ``observation`` [40, 4, 4].
+
+Actions. A Python / numpy int outside 0..644 raises ValueError (TypeError for a non-int) before
+any tracing; so does a concrete (non-traced) jax integer scalar. A traced action cannot be
+checked: it is clipped into 0..644. An action of shape [645] (one-hot or logits, brax's
+"action vector") is taken as its argmax. Steps after ``done`` are not blocked (brax
+convention: the wrappers reset); they keep observing and counting.
+
+Registered as ``"physim_mass"`` and ``"physim_force"``: ``brax.envs.get_environment("physim_mass",
+split="test", condition=0)``.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Optional
+
+import brax.envs
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs.base import Env, State
+from flax import struct
+
+from physim import observer as O
+from physim.actions import N_ACTIONS, decode_action, validate_action
+from physim.conditions import SPLITS, ConditionSet, draw_reference, make_condition_set
+from physim.config import WorldConfig
+from physim.hypotheses import HypothesisSpace
+from physim.state import N_PUCKS, PuckState
+
+MAX_ACTIONS = 24
+"""An episode ends after at most this many actions (SPEC section 4)."""
+DONE_FRACTION = 0.95
+"""... or once the summed target reward reaches this fraction of the initial target entropy."""
+
+
+@struct.dataclass
+class EpisodeState:
+    """Everything ``step`` needs (``state.pipeline_state``); leaves may carry batch axes.
+
+    belief: ObserverState [H]; world: PuckState [4, 2] with impulses; cursor: float32 [2];
+    frames, n_actions, condition: int32 []; cum_reward, cum_mismatched: float32 [] (bits);
+    true_masses: float32 [4]; true_forces: float32 [4, 4].
+    """
+
+    belief: O.ObserverState
+    world: PuckState
+    cursor: jax.Array
+    frames: jax.Array
+    n_actions: jax.Array
+    cum_reward: jax.Array
+    cum_mismatched: jax.Array
+    condition: jax.Array
+    true_masses: jax.Array
+    true_forces: jax.Array
+
+
+def _info(ep: EpisodeState, observation) -> dict:
+    return dict(belief=ep.belief, log_posterior=ep.belief.log_posterior, world=ep.world,
+                cursor=ep.cursor, frames=ep.frames, n_actions=ep.n_actions,
+                cum_reward=ep.cum_reward, cum_mismatched=ep.cum_mismatched,
+                condition=ep.condition, true_masses=ep.true_masses,
+                true_forces=ep.true_forces, observation=observation)
+
+
+class PhysimEnv(Env):
+    """Infer the pucks' masses or forces by moving them (brax Env; see the module docstring).
+
+    Args:
+      target: "mass" or "force" (ValueError otherwise), the property the reward is about.
+      split: "train" or "test" (the reference's 60 / 20 conditions); ignored if ``conditions``
+        is given.
+      condition: int index into the split's conditions (ValueError if out of range), or None
+        to draw one uniformly at every ``reset`` from its rng.
+      cfg_world: physim.WorldConfig (default WorldConfig()).
+      cfg_obs: observer.ObserverConfig (default ObserverConfig(); its n_frames is T).
+      space: the HypothesisSpace (default: the reference 32 x 32 of ``draw_reference``).
+      conditions: optional ConditionSet to use instead of the split (e.g. for a small space).
+        Either way the true masses / forces are looked up in ``space`` from each condition's
+        mass_index / force_index (ValueError if they do not fit it), so the truth is always
+        one of the hypotheses.
+      seed: the reference generator's seed (default 0).
+    """
+
+    def __init__(self, target: str = "mass", split: str = "train",
+                 condition: Optional[int] = None, cfg_world: Optional[WorldConfig] = None,
+                 cfg_obs: Optional[O.ObserverConfig] = None,
+                 space: Optional[HypothesisSpace] = None,
+                 conditions: Optional[ConditionSet] = None, seed: int = 0):
+        self._target = O.check_target(target)
+        self._other = "force" if target == "mass" else "mass"
+        if conditions is None and split not in SPLITS:
+            raise ValueError(f"unknown split {split!r}: expected one of {SPLITS}")
+        self._cfg_world = WorldConfig() if cfg_world is None else cfg_world
+        self._cfg_obs = O.ObserverConfig() if cfg_obs is None else cfg_obs
+        if not isinstance(self._cfg_world, WorldConfig):
+            raise ValueError(f"cfg_world must be a physim.WorldConfig, got "
+                             f"{type(self._cfg_world).__name__}")
+        if not isinstance(self._cfg_obs, O.ObserverConfig):
+            raise ValueError(f"cfg_obs must be an ObserverConfig, got "
+                             f"{type(self._cfg_obs).__name__}")
+        if space is None or conditions is None:
+            ref_space, train, test = draw_reference(seed)
+            space = ref_space if space is None else space
+            if conditions is None:
+                conditions = train if split == "train" else test
+        if not isinstance(space, HypothesisSpace):
+            raise ValueError(f"space must be a HypothesisSpace, got {type(space).__name__}")
+        if not isinstance(conditions, ConditionSet):
+            raise ValueError(f"conditions must be a ConditionSet, got "
+                             f"{type(conditions).__name__}")
+        # the truth from the env's own space (ValueError if an index does not fit it)
+        conditions = make_condition_set(conditions.pos, conditions.vel, conditions.mass_index,
+                                        conditions.force_index, space)
+        n = len(conditions)
+        if n == 0:
+            raise ValueError("no conditions")
+        if condition is not None:
+            if isinstance(condition, (bool, np.bool_)) or not isinstance(
+                    condition, (int, np.integer)):
+                raise ValueError(f"condition must be an int or None, got {condition!r}")
+            if not 0 <= condition < n:
+                raise ValueError(f"condition {condition} out of range 0..{n - 1}")
+            condition = int(condition)
+        self._condition = condition
+        self._split = split
+        self._space = space
+        self._conditions = conditions
+        self._arrays = O.space_arrays(space)
+        self._n_conditions = n
+        self._pos = jnp.asarray(conditions.pos)
+        self._vel = jnp.asarray(conditions.vel)
+        self._masses = jnp.asarray(conditions.masses)
+        self._forces = jnp.asarray(conditions.forces)
+        self._h0 = O.initial_entropy(space, target)
+        self._threshold = DONE_FRACTION * self._h0
+
+    # --- brax Env interface --------------------------------------------------------------
+
+    @property
+    def observation_size(self) -> int:
+        """640 = T * 4 pucks * 4 features (T = cfg_obs.n_frames = 40 by default)."""
+        return self._cfg_obs.n_frames * N_PUCKS * 4
+
+    @property
+    def action_size(self) -> int:
+        """645 discrete actions (SPEC section 3)."""
+        return N_ACTIONS
+
+    @property
+    def backend(self) -> str:
+        return "jax"
+
+    # --- read-only settings --------------------------------------------------------------
+
+    @property
+    def target(self) -> str:
+        return self._target
+
+    @property
+    def space(self) -> HypothesisSpace:
+        return self._space
+
+    @property
+    def conditions(self) -> ConditionSet:
+        """The conditions in use, true masses / forces taken from ``space``."""
+        return self._conditions
+
+    @property
+    def n_conditions(self) -> int:
+        return self._n_conditions
+
+    @property
+    def initial_entropy(self) -> float:
+        """Entropy of the uniform prior's target marginal, bits (log2 M or log2 F)."""
+        return self._h0
+
+    @property
+    def done_threshold(self) -> float:
+        """0.95 x initial_entropy: the summed target reward that ends an episode."""
+        return self._threshold
+
+    # --- dynamics ------------------------------------------------------------------------
+
+    def _flat_obs(self, observation):
+        return jnp.reshape(observation, observation.shape[:-3] + (self.observation_size,)
+                           ).astype(jnp.float32)
+
+    def reset(self, rng: jax.Array) -> State:
+        """Pick the condition, run the passive window (no belief update), cursor (0, 0)."""
+        if self._condition is None:
+            idx = jax.random.randint(rng, (), 0, self._n_conditions, dtype=jnp.int32)
+        else:
+            idx = jnp.asarray(self._condition, jnp.int32)
+        masses, forces = self._masses[idx], self._forces[idx]
+        world = PuckState(pos=self._pos[idx], vel=self._vel[idx])
+        world, observation = O.observe_passive(self._cfg_world, self._cfg_obs, world, masses,
+                                               forces)
+        zero_f = jnp.zeros((), jnp.float32)
+        ep = EpisodeState(
+            belief=O.init_observer(self._arrays), world=world,
+            cursor=jnp.zeros((2,), jnp.float32),
+            frames=jnp.asarray(self._cfg_obs.n_frames, jnp.int32),
+            n_actions=jnp.zeros((), jnp.int32), cum_reward=zero_f, cum_mismatched=zero_f,
+            condition=idx, true_masses=masses, true_forces=forces)
+        return State(pipeline_state=ep, obs=self._flat_obs(observation), reward=zero_f,
+                     done=zero_f, metrics=dict(target_bits=zero_f, mismatched_bits=zero_f),
+                     info=_info(ep, observation))
+
+    def _action_index(self, action) -> jax.Array:
+        if isinstance(action, (int, np.integer, bool, np.bool_)):
+            return jnp.asarray(validate_action(action), jnp.int32)
+        if isinstance(action, np.ndarray) and action.ndim == 0:
+            return jnp.asarray(validate_action(action.item()), jnp.int32)
+        a = jnp.asarray(action)
+        if a.shape == (N_ACTIONS,):  # an action vector (one-hot / logits): its argmax
+            return jnp.argmax(a).astype(jnp.int32)
+        if a.shape != ():
+            raise ValueError(f"action must be a scalar int or a vector of {N_ACTIONS}, "
+                             f"got shape {a.shape}")
+        if not jnp.issubdtype(a.dtype, jnp.integer):
+            raise TypeError(f"action must be an integer, got dtype {a.dtype}")
+        if not isinstance(a, jax.core.Tracer):  # concrete: check it on the host
+            return jnp.asarray(validate_action(int(a)), jnp.int32)
+        return jnp.clip(a.astype(jnp.int32), 0, N_ACTIONS - 1)  # traced: cannot be checked
+
+    def step(self, state: State, action) -> State:
+        """One action: observe it, reward = drop of the target entropy (bits)."""
+        a = self._action_index(action)
+        ep: EpisodeState = state.pipeline_state
+        obj, path = decode_action(a, ep.cursor, self._cfg_obs.n_frames)
+        belief, world, info = O.observe_action(self._cfg_world, self._cfg_obs, self._arrays,
+                                               ep.belief, ep.world, ep.true_masses,
+                                               ep.true_forces, obj, path)
+        reward, mismatched = O.target_rewards(info, self._target)
+        reward = reward.astype(jnp.float32)
+        mismatched = mismatched.astype(jnp.float32)
+        n_actions = ep.n_actions + 1
+        ep = ep.replace(belief=belief, world=world, cursor=path[-1],
+                        frames=ep.frames + self._cfg_obs.n_frames, n_actions=n_actions,
+                        cum_reward=ep.cum_reward + reward,
+                        cum_mismatched=ep.cum_mismatched + mismatched)
+        done = (ep.cum_reward >= jnp.float32(self._threshold)) | (n_actions >= MAX_ACTIONS)
+        observation = info["observation"]
+        new_info = dict(state.info)
+        new_info.update(_info(ep, observation))
+        metrics = dict(state.metrics)
+        metrics.update(target_bits=reward, mismatched_bits=mismatched)
+        return state.replace(pipeline_state=ep, obs=self._flat_obs(observation), reward=reward,
+                             done=done.astype(jnp.float32), metrics=metrics, info=new_info)
+
+
+brax.envs.register_environment("physim_mass", functools.partial(PhysimEnv, target="mass"))
+brax.envs.register_environment("physim_force", functools.partial(PhysimEnv, target="force"))

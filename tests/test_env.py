@@ -1,0 +1,202 @@
+"""physim.env.PhysimEnv, the task as a brax environment (SPEC sections 2-4).
+
+Compilation dominates (about 10 s per distinct physics program on a 2-core CPU), so most
+tests share one small space (4 x 4 hypotheses) and a few compiled programs: eager single
+episodes, jit(step), brax's training wrappers (jit of vmap over 2 episodes), and the reference
+32 x 32 space (eager, single episode).
+"""
+
+import math
+
+import brax.envs
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from brax.envs.wrappers import training
+
+from physim import observer as O
+from physim.conditions import get_split, make_condition_set
+from physim.env import MAX_ACTIONS, EpisodeState, PhysimEnv
+from physim.hypotheses import small_space
+from physim.state import PuckState
+
+SPACE = small_space(4, 4, seed=0)  # H = 16, initial entropy 2 bits for either target
+TEST = get_split("test")
+# three small conditions: reference start states, true hypotheses inside SPACE
+CONDS = make_condition_set(TEST.pos[:3], TEST.vel[:3], [0, 2, 3], [1, 3, 0], SPACE)
+
+
+@pytest.fixture(scope="module")
+def env():
+    return PhysimEnv("mass", space=SPACE, conditions=CONDS, condition=0)
+
+
+@pytest.fixture(scope="module")
+def rollout(env):
+    """An eager episode with a fixed action sequence: (states after reset and each step)."""
+    states = [env.reset(jax.random.PRNGKey(0))]
+    rng = np.random.default_rng(1)
+    while not bool(states[-1].done):
+        states.append(env.step(states[-1], int(rng.integers(env.action_size))))
+    return states
+
+
+def test_sizes_and_reset(env, rollout):
+    assert env.observation_size == 640 and env.action_size == 645 and env.backend == "jax"
+    s = rollout[0]
+    assert isinstance(s, brax.envs.base.State)
+    assert s.obs.shape == (640,) and s.obs.dtype == jnp.float32
+    assert s.reward.shape == () and s.reward.dtype == jnp.float32
+    assert s.done.shape == () and s.done.dtype == jnp.float32 and float(s.done) == 0.0
+    assert s.info["observation"].shape == (40, 4, 4)
+    np.testing.assert_array_equal(s.obs, s.info["observation"].reshape(640))
+    assert isinstance(s.pipeline_state, EpisodeState)
+    assert isinstance(s.info["world"], PuckState)
+    # passive window: no prior update, cursor at the origin, condition 0's truth
+    np.testing.assert_allclose(s.info["log_posterior"], np.full(16, -math.log(16)), rtol=1e-6)
+    np.testing.assert_array_equal(s.info["cursor"], [0.0, 0.0])
+    assert int(s.info["frames"]) == 40 and int(s.info["n_actions"]) == 0
+    assert int(s.info["condition"]) == 0
+    np.testing.assert_array_equal(s.info["true_masses"], SPACE.masses[0])
+    np.testing.assert_array_equal(s.info["true_forces"], SPACE.forces[1])
+    assert float(s.metrics["target_bits"]) == 0.0 and float(s.metrics["mismatched_bits"]) == 0.0
+    # the passive window moved the world: it is not the start state any more
+    assert not np.allclose(s.info["world"].pos, CONDS.pos[0])
+
+
+def test_step_shapes_posterior_and_rewards(env, rollout):
+    h0 = env.initial_entropy
+    assert h0 == pytest.approx(2.0)
+    for k, s in enumerate(rollout[1:], start=1):
+        assert s.obs.shape == (640,) and s.obs.dtype == jnp.float32
+        assert s.reward.dtype == jnp.float32 and s.done.dtype == jnp.float32
+        assert int(s.info["n_actions"]) == k and int(s.info["frames"]) == 40 * (k + 1)
+        post = np.exp(np.asarray(s.info["log_posterior"], np.float64))
+        assert post.sum() == pytest.approx(1.0, abs=1e-5)
+        summ = O.posterior_summary(s.info["belief"], SPACE.n_masses, SPACE.n_forces)
+        # cumulative reward = drop of the target (mass) entropy from its initial value
+        assert float(s.info["cum_reward"]) == pytest.approx(
+            h0 - float(summ["mass_entropy"]), abs=1e-4)
+        assert float(s.info["cum_mismatched"]) == pytest.approx(
+            h0 - float(summ["force_entropy"]), abs=1e-4)
+        assert float(s.reward) == float(s.metrics["target_bits"])
+        # the cursor is the last path point, inside the clipping box
+        c = np.asarray(s.info["cursor"])
+        assert 0.25 <= c[0] <= 5.75 and 0.25 <= c[1] <= 3.75
+    rewards = sum(float(s.reward) for s in rollout[1:])
+    assert rewards == pytest.approx(float(rollout[-1].info["cum_reward"]), abs=1e-4)
+
+
+def test_done_rule(env, rollout):
+    last = rollout[-1]
+    n = int(last.info["n_actions"])
+    assert 1 <= n <= MAX_ACTIONS
+    assert all(float(s.done) == 0.0 for s in rollout[:-1])
+    reached = float(last.info["cum_reward"]) >= env.done_threshold
+    assert reached or n == MAX_ACTIONS
+    assert env.done_threshold == pytest.approx(0.95 * 2.0)
+    # the 24-action limit, whatever the reward
+    s = rollout[0]
+    ep = s.pipeline_state.replace(n_actions=jnp.int32(MAX_ACTIONS - 1),
+                                  cum_reward=jnp.float32(-100.0))
+    out = env.step(s.replace(pipeline_state=ep), 0)
+    assert float(out.done) == 1.0 and int(out.info["n_actions"]) == MAX_ACTIONS
+
+
+def test_jit_step_matches_eager(env, rollout):
+    step = jax.jit(env.step)
+    s0 = rollout[0]
+    a = jnp.int32(618)
+    s_jit = step(s0, a)
+    s_eager = env.step(s0, 618)
+    np.testing.assert_allclose(s_jit.obs, s_eager.obs, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(s_jit.reward, s_eager.reward, atol=1e-5)
+    np.testing.assert_allclose(s_jit.info["log_posterior"], s_eager.info["log_posterior"],
+                               atol=1e-4)
+    assert s_jit.obs.dtype == jnp.float32 and s_jit.done.dtype == jnp.float32
+    s_jit2 = step(s_jit, jnp.int32(3))
+    assert int(s_jit2.info["n_actions"]) == 2
+
+
+def test_vmap_and_brax_training_wrappers():
+    # training.wrap = VmapWrapper (vmap of reset over a batch of rngs, vmap of step) +
+    # EpisodeWrapper + AutoResetWrapper; jitted, as brax's trainers run it
+    env = PhysimEnv("force", space=SPACE, conditions=CONDS)  # condition drawn at reset
+    wrapped = training.wrap(env, episode_length=24, action_repeat=1)
+    reset, step = jax.jit(wrapped.reset), jax.jit(wrapped.step)
+    s = reset(jax.random.split(jax.random.PRNGKey(3), 2))
+    assert s.obs.shape == (2, 640) and s.reward.shape == (2,) and s.done.shape == (2,)
+    assert s.info["log_posterior"].shape == (2, 16)
+    idx = np.asarray(s.info["condition"])
+    assert ((0 <= idx) & (idx < 3)).all()
+    np.testing.assert_array_equal(s.info["true_forces"], SPACE.forces[CONDS.force_index[idx]])
+    any_done = np.zeros(2, bool)
+    for a in ([618, 3], [5, 640], [1, 2]):
+        s = step(s, jnp.asarray(a, jnp.int32))
+        any_done |= np.asarray(s.done) > 0
+        assert s.obs.shape == (2, 640) and s.obs.dtype == jnp.float32
+        np.testing.assert_allclose(
+            np.exp(np.asarray(s.info["log_posterior"], np.float64)).sum(-1), 1.0, atol=1e-5)
+    assert s.reward.shape == (2,) and s.reward.dtype == jnp.float32
+    for i in range(2):  # an episode that ended early was auto-reset (its step count restarts)
+        if not any_done[i]:
+            assert int(s.info["steps"][i]) == 3 and int(s.pipeline_state.n_actions[i]) == 3
+    assert set(s.metrics) >= {"target_bits", "mismatched_bits"}
+    # auto-reset: push episode 0 to its last action; it ends and restarts from the first state
+    ep = s.pipeline_state
+    ep = ep.replace(n_actions=ep.n_actions.at[0].set(MAX_ACTIONS - 1),
+                    cum_reward=ep.cum_reward.at[0].set(-100.0))
+    s = step(s.replace(pipeline_state=ep), jnp.asarray([0, 0], jnp.int32))
+    assert float(s.done[0]) == 1.0
+    assert int(s.pipeline_state.n_actions[0]) == 0  # restored for the next episode
+    assert float(s.pipeline_state.cum_reward[0]) == 0.0
+    np.testing.assert_array_equal(s.obs[0], s.info["first_obs"][0])
+
+
+def test_registration():
+    e = brax.envs.get_environment("physim_mass", space=SPACE, conditions=CONDS, condition=1)
+    assert isinstance(e, PhysimEnv) and e.target == "mass"
+    f = brax.envs.get_environment("physim_force", space=SPACE, conditions=CONDS)
+    assert isinstance(f, PhysimEnv) and f.target == "force"
+
+
+def test_bad_input(env, rollout):
+    with pytest.raises(ValueError):
+        PhysimEnv("size", space=SPACE, conditions=CONDS)
+    with pytest.raises(ValueError):
+        PhysimEnv("mass", split="val")
+    with pytest.raises(ValueError):
+        PhysimEnv("mass", split="test", condition=20)
+    with pytest.raises(ValueError):
+        PhysimEnv("mass", space=SPACE, conditions=CONDS, condition=-1)
+    with pytest.raises(ValueError):  # a truth outside the space
+        PhysimEnv("mass", space=small_space(2, 2), conditions=CONDS)
+    s = rollout[0]
+    for bad in (645, -1, np.int64(700), jnp.int32(645)):
+        with pytest.raises(ValueError):
+            env.step(s, bad)
+    with pytest.raises(TypeError):
+        env.step(s, 1.5)
+
+
+def test_reference_space_random_episode():
+    # the README snippet (random policy, test condition 0, reference 32 x 32 space)
+    import jax, numpy as np
+    import physim.env  # noqa: F401  (registers "physim_mass" and "physim_force")
+    from brax import envs
+    env = envs.get_environment("physim_mass", split="test", condition=0)
+    state, rng = env.reset(jax.random.PRNGKey(0)), np.random.default_rng(0)
+    while not state.done:
+        state = env.step(state, int(rng.integers(env.action_size)))
+    print(int(state.info["n_actions"]), float(state.info["cum_reward"]), env.done_threshold)
+    # checks
+    assert state.obs.shape == (640,) and state.info["log_posterior"].shape == (1024,)
+    assert env.initial_entropy == pytest.approx(5.0)
+    n = int(state.info["n_actions"])
+    assert 1 <= n <= MAX_ACTIONS
+    assert float(state.info["cum_reward"]) >= env.done_threshold or n == MAX_ACTIONS
+    np.testing.assert_allclose(np.exp(np.asarray(state.info["log_posterior"], np.float64)).sum(),
+                               1.0, atol=1e-5)
+    np.testing.assert_array_equal(state.info["true_masses"],
+                                  env.space.masses[TEST.mass_index[0]])
