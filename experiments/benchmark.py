@@ -12,6 +12,8 @@ with the same force and control semantics (``physim.box2d_reference``), one worl
 physim runs data-parallel over all local devices (``physim.parallel``). On a CPU, JAX sees
 one device unless XLA is told to split the host: the benchmark measures that setting too,
 in a child process started with ``XLA_FLAGS=--xla_force_host_platform_device_count=N``.
+It also times the environment (``physim.env``): one step's latency at E = 1 and the
+throughput of a vmapped step at E = 32, in episode-steps per second.
 Prints one JSON line: rates (medians over repeats) and ratios against pybox2d.
 """
 
@@ -73,6 +75,34 @@ def time_physim(cfg, n_episodes: int, repeats: int):
     return steps / statistics.median(times), compile_s
 
 
+def time_env(repeats: int, n_batch: int = 32):
+    """The environment (reference space, test split): one jitted step's latency at E = 1 and
+    the throughput of a jitted vmapped step at E = n_batch, in episode-steps per second."""
+    from physim.env import PhysimEnv
+
+    env = PhysimEnv(target="mass", split="test")
+    rng = np.random.default_rng(0)
+    step = jax.jit(env.step)
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    jax.block_until_ready(step(state, jnp.int32(7)))
+    lat = []
+    for _ in range(repeats):
+        a = jnp.int32(rng.integers(env.action_size))
+        t0 = time.perf_counter()
+        jax.block_until_ready(step(state, a))
+        lat.append(time.perf_counter() - t0)
+    vstep = jax.jit(jax.vmap(env.step))
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(1), n_batch))
+    acts = jnp.asarray(rng.integers(env.action_size, size=n_batch), jnp.int32)
+    jax.block_until_ready(vstep(states, acts))
+    thr = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(vstep(states, acts))
+        thr.append(time.perf_counter() - t0)
+    return statistics.median(lat), n_batch / statistics.median(thr)
+
+
 def time_box2d(cfg, n_rollouts: int):
     _, scenes, space = workload(8)
     masses, forces = space.flat_masses(), space.flat_forces()
@@ -117,8 +147,11 @@ def main(argv=None):
     if args.physim_only:
         print(json.dumps(physim_out))
         return
+    latency, throughput = time_env(args.repeats)
     out = {"workload": f"1024 hypotheses x E episodes, {T}-frame rollouts, one controlled puck",
-           "device": str(jax.devices()[0]), **physim_out}
+           "device": str(jax.devices()[0]), **physim_out,
+           "env_step_latency_s_E1": round(latency, 4),
+           "env_episode_steps_per_s_E32": round(throughput, 1)}
     best = {"rate": max(rates.values()), "E": max(rates, key=rates.get),
             "devices": jax.device_count()}
     if args.host_devices > jax.device_count():
