@@ -222,6 +222,15 @@ class PhysimEnv(Env):
             idx = jax.random.randint(rng, (), 0, self._n_conditions, dtype=jnp.int32)
         else:
             idx = jnp.asarray(self._condition, jnp.int32)
+        return self.reset_to(idx)
+
+    def reset_to(self, condition) -> State:
+        """Like ``reset``, at a given condition: int32 [] index into ``conditions`` (traceable,
+        so ``vmap`` over an index array plays several conditions at once; a traced index is
+        clipped into range, a Python int out of range raises ValueError)."""
+        if isinstance(condition, (int, np.integer)) and not 0 <= condition < self._n_conditions:
+            raise ValueError(f"condition {condition} out of range 0..{self._n_conditions - 1}")
+        idx = jnp.clip(jnp.asarray(condition, jnp.int32), 0, self._n_conditions - 1)
         masses, forces = self._masses[idx], self._forces[idx]
         world = PuckState(pos=self._pos[idx], vel=self._vel[idx])
         world, observation = O.observe_passive(self._cfg_world, self._cfg_obs, world, masses,
