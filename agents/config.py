@@ -1,0 +1,152 @@
+"""Static settings of a training run (SPEC section 5) and the named presets.
+
+:class:`TrainConfig` is frozen and hashable (a jit static argument) and round-trips through
+JSON (``DIR/config.json``). Two presets:
+
+* ``paper``: exactly the spec. One episode at a time (``n_envs = 1``), one online update per
+  transition on that transition alone (no replay), Adam 1e-4, gamma 0.99, epsilon 0.5 x 0.95
+  every 20 episodes (floor 0.01), hard target copy every 20 episodes.
+* ``fast``: ``n_envs`` parallel episodes, a replay buffer, several minibatch updates per
+  environment step and double Q-learning. Same schedules, counted in completed episodes.
+
+Epsilon and the target copy count *completed* episodes over all parallel episodes (with one
+episode at a time that is the spec's "every 20 games").
+
+The environment: ``hypotheses`` "reference" (the 32 x 32 space and the reference conditions)
+or "small:MxF" (a deterministic M x F subset, :func:`physim.hypotheses.small_space`, with the
+reference start states and their truths folded into it, for tests); ``n_frames`` frames per
+action (40; fewer only for tests).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+from typing import Optional
+
+import numpy as np
+
+from agents.networks import MODELS
+from physim.observer import TARGETS
+
+PRESETS = ("paper", "fast")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    task: str = "mass"
+    model: str = "rqn"
+    preset: str = "paper"
+    episodes: int = 1000
+    seed: int = 0
+    # learner
+    gamma: float = 0.99
+    learning_rate: float = 1e-4
+    double_q: bool = False
+    rqn_hidden: int = 16
+    # exploration and target network, in completed episodes
+    eps_start: float = 0.5
+    eps_decay: float = 0.95
+    eps_every: int = 20
+    eps_min: float = 0.01
+    target_every: int = 20
+    # data: parallel episodes, replay (0 = online: learn from the step's own transitions)
+    n_envs: int = 1
+    replay_capacity: int = 0
+    batch_size: int = 1
+    updates_per_step: int = 1
+    # environment
+    hypotheses: str = "reference"
+    n_frames: int = 40
+    resync_frames: int = 10
+    # episodes per compiled chunk (a tqdm tick, a metrics flush and a checkpoint each)
+    chunk_episodes: int = 20
+
+    def __post_init__(self):
+        if self.task not in TARGETS:
+            raise ValueError(f"unknown task {self.task!r}: expected one of {TARGETS}")
+        if self.model not in MODELS:
+            raise ValueError(f"unknown model {self.model!r}: expected one of {MODELS}")
+        if self.preset not in PRESETS + ("custom",):
+            raise ValueError(f"unknown preset {self.preset!r}: expected one of {PRESETS}")
+        for name in ("episodes", "n_envs", "batch_size", "updates_per_step", "eps_every",
+                     "target_every", "n_frames", "resync_frames", "chunk_episodes",
+                     "rqn_hidden"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"TrainConfig.{name} must be an int >= 1, got {v!r}")
+        if self.replay_capacity < 0:
+            raise ValueError("TrainConfig.replay_capacity must be >= 0")
+        if self.replay_capacity == 0 and self.batch_size != self.n_envs:
+            raise ValueError("without replay the batch is the step's n_envs transitions: "
+                             f"batch_size must equal n_envs ({self.n_envs}), got {self.batch_size}")
+        if 0 < self.replay_capacity < max(self.batch_size, self.n_envs):
+            raise ValueError("replay_capacity must hold at least one batch and one step")
+        parse_hypotheses(self.hypotheses)
+
+    @property
+    def replay(self) -> bool:
+        return self.replay_capacity > 0
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), indent=1, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> "TrainConfig":
+        fields = json.loads(text)
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(fields) - known
+        if unknown:
+            raise ValueError(f"config.json has unknown fields {sorted(unknown)}")
+        return cls(**fields)
+
+
+_PRESET_FIELDS = {
+    "paper": dict(n_envs=1, replay_capacity=0, batch_size=1, updates_per_step=1,
+                  double_q=False, chunk_episodes=20),
+    "fast": dict(n_envs=8, replay_capacity=20000, batch_size=64, updates_per_step=4,
+                 double_q=True, chunk_episodes=40),
+}
+
+
+def make_config(preset: str = "paper", **overrides) -> TrainConfig:
+    """The preset's TrainConfig with ``overrides`` (any field) applied on top."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}: expected one of {PRESETS}")
+    fields = dict(_PRESET_FIELDS[preset])
+    fields.update(overrides)
+    return TrainConfig(preset=preset, **fields)
+
+
+def parse_hypotheses(text: str) -> Optional[tuple[int, int]]:
+    """"reference" -> None; "small:MxF" -> (M, F) (ValueError otherwise)."""
+    if text == "reference":
+        return None
+    m = re.fullmatch(r"small:(\d+)x(\d+)", text)
+    if not m:
+        raise ValueError(f"hypotheses must be 'reference' or 'small:MxF', got {text!r}")
+    return int(m.group(1)), int(m.group(2))
+
+
+def make_env(cfg: TrainConfig, split: str = "train", condition: Optional[int] = None):
+    """The :class:`physim.env.PhysimEnv` a run trains (split "train") or is evaluated on."""
+    from physim.conditions import draw_reference, make_condition_set
+    from physim.env import PhysimEnv
+    from physim.hypotheses import small_space
+    from physim.observer import ObserverConfig
+
+    from physim.conditions import SPLITS
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}: expected one of {SPLITS}")
+    cfg_obs = ObserverConfig(n_frames=cfg.n_frames, resync_frames=cfg.resync_frames)
+    small = parse_hypotheses(cfg.hypotheses)
+    if small is None:
+        return PhysimEnv(cfg.task, split=split, condition=condition, cfg_obs=cfg_obs)
+    space = small_space(*small)
+    _, train, test = draw_reference()
+    conds = train if split == "train" else test
+    conds = make_condition_set(conds.pos, conds.vel, conds.mass_index % small[0],
+                               conds.force_index % small[1], space)
+    return PhysimEnv(cfg.task, split=split, condition=condition, cfg_obs=cfg_obs, space=space,
+                     conditions=conds)

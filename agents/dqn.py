@@ -1,0 +1,74 @@
+"""The DQN learner (paper Eq. 5/6, SPEC section 5): TD loss, Adam update, hard target copy.
+
+Loss: mean over the batch of the squared TD error
+``(r + gamma * (1 - done) * Q_target(s', a*) - Q(s, a))^2`` with ``a* = argmax_a' Q_target(s',
+a')`` (``double_q``: ``a* = argmax_a' Q(s', a')`` from the online network). The plain MLP has no
+target network: its ``target_params`` are never used, the bootstrap comes from the online
+parameters (through ``stop_gradient``), as the paper's first model does.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+from flax.training import train_state
+
+from agents.networks import make_network, uses_target_network
+from agents.replay import Transitions
+
+
+class QTrainState(train_state.TrainState):
+    """flax TrainState (step, apply_fn, params, tx, opt_state) plus the target copy."""
+
+    target_params: Any = struct.field(pytree_node=True, default=None)
+
+
+def create_train_state(cfg, key: jax.Array, obs_size: int) -> QTrainState:
+    """Fresh parameters (from ``key``), Adam(cfg.learning_rate), target = online copy."""
+    net = make_network(cfg.model, cfg.rqn_hidden, cfg.n_frames)
+    params = net.init(key, jnp.zeros((obs_size,), jnp.float32))
+    return QTrainState.create(apply_fn=net.apply, params=params,
+                              tx=optax.adam(cfg.learning_rate), target_params=params)
+
+
+def bootstrap_params(cfg, ts: QTrainState):
+    """The parameters the TD target is computed with (online ones for the plain MLP)."""
+    return ts.target_params if uses_target_network(cfg.model) else ts.params
+
+
+def td_loss(cfg, params, boot_params, apply_fn, batch: Transitions) -> jax.Array:
+    """float32 []: mean squared TD error of ``batch`` [B] under ``params``."""
+    q = apply_fn(params, batch.obs)                                   # [B, A]
+    q_sa = jnp.take_along_axis(q, batch.action[:, None], axis=-1)[:, 0]
+    q_next_boot = apply_fn(boot_params, batch.next_obs)               # [B, A]
+    if cfg.double_q:
+        a_star = jnp.argmax(apply_fn(params, batch.next_obs), axis=-1)
+    else:
+        a_star = jnp.argmax(q_next_boot, axis=-1)
+    q_next = jnp.take_along_axis(q_next_boot, a_star[:, None], axis=-1)[:, 0]
+    target = batch.reward + cfg.gamma * (1.0 - batch.done) * q_next
+    target = jax.lax.stop_gradient(target)
+    return jnp.mean(jnp.square(target - q_sa))
+
+
+def update(cfg, ts: QTrainState, batch: Transitions) -> tuple[QTrainState, jax.Array]:
+    """One Adam step on ``batch``; returns (new state, the loss before the step)."""
+    boot = jax.lax.stop_gradient(bootstrap_params(cfg, ts))
+    loss, grads = jax.value_and_grad(td_loss, argnums=1)(cfg, ts.params, boot, ts.apply_fn,
+                                                         batch)
+    return ts.apply_gradients(grads=grads), loss
+
+
+def copy_target(ts: QTrainState, do_copy) -> QTrainState:
+    """Hard copy online -> target where ``do_copy`` (bool []) holds."""
+    target = jax.tree.map(lambda t, p: jnp.where(do_copy, p, t), ts.target_params, ts.params)
+    return ts.replace(target_params=target)
+
+
+def q_values(ts: QTrainState, obs: jax.Array) -> jax.Array:
+    """obs [..., D] -> Q [..., A] from the online parameters."""
+    return ts.apply_fn(ts.params, obs)

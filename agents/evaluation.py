@@ -1,0 +1,92 @@
+"""Playing test (or training) games with a fixed policy, all conditions of a split at once.
+
+:func:`play` resets one episode per condition (vmapped) and steps them together until every
+one is done (at most 24 actions); steps after an episode's ``done`` are computed but not
+recorded. A policy is ``policy(key, obs [N, D]) -> int32 [N]``; :func:`greedy_policy` (a
+trained Q-network, no exploration) and :func:`random_policy` (the baseline) make them.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from agents import exploration
+from physim.env import MAX_ACTIONS
+
+
+def greedy_policy(apply_fn, params) -> Callable:
+    """argmax_a Q(obs, a) of the given network parameters."""
+    return lambda key, obs: exploration.greedy(apply_fn(params, obs))
+
+
+def random_policy() -> Callable:
+    """Uniform over the 645 actions."""
+    return lambda key, obs: exploration.random_actions(key, obs.shape[:-1])
+
+
+def play(env, policy: Callable, key: jax.Array, conditions) -> dict:
+    """Play one game per condition index in ``conditions`` (int [N]) with ``policy``.
+
+    Returns numpy arrays: actions int32 [N, 24], target_bits / mismatched_bits float32 [N, 24]
+    (per action; zero after the end), done_step int32 [N] (actions taken when the episode
+    ended), solved bool [N] (the target reward reached the threshold).
+    """
+    conditions = np.asarray(conditions)
+    if conditions.ndim != 1 or not np.issubdtype(conditions.dtype, np.integer):
+        raise ValueError("conditions must be a 1-D integer array")
+    if conditions.size and (conditions.min() < 0 or conditions.max() >= env.n_conditions):
+        raise ValueError(f"conditions must lie in 0..{env.n_conditions - 1}")
+    out = _play(env, policy, key, jnp.asarray(conditions, jnp.int32))
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def _play(env, policy, key, conditions):
+    n = conditions.shape[0]
+
+    @jax.jit
+    def run(key, conditions):
+        state = jax.vmap(env.reset_to)(conditions)
+        z_i = jnp.zeros((n, MAX_ACTIONS), jnp.int32)
+        z_f = jnp.zeros((n, MAX_ACTIONS), jnp.float32)
+        init = (state, key, jnp.zeros((), jnp.int32), jnp.zeros((n,), bool), z_i, z_f, z_f,
+                jnp.full((n,), MAX_ACTIONS, jnp.int32))
+
+        def cond(c):
+            return (c[2] < MAX_ACTIONS) & ~jnp.all(c[3])
+
+        def body(c):
+            state, key, t, ended, acts, tgt, mis, done_step = c
+            key, k = jax.random.split(key)
+            a = policy(k, state.obs)
+            nxt = jax.vmap(env.step)(state, a)
+            live = ~ended
+            acts = acts.at[:, t].set(jnp.where(live, a, 0))
+            tgt = tgt.at[:, t].set(jnp.where(live, nxt.reward, 0.0))
+            mis = mis.at[:, t].set(jnp.where(live, nxt.metrics["mismatched_bits"], 0.0))
+            now = live & (nxt.done > 0)
+            done_step = jnp.where(now, t + 1, done_step)
+            return nxt, key, t + 1, ended | now, acts, tgt, mis, done_step
+
+        state, _, _, _, acts, tgt, mis, done_step = jax.lax.while_loop(cond, body, init)
+        solved = jnp.sum(tgt, axis=1) >= jnp.float32(env.done_threshold)
+        return dict(actions=acts, target_bits=tgt, mismatched_bits=mis, done_step=done_step,
+                    solved=solved)
+
+    return run(key, conditions)
+
+
+def game_records(games: dict, conditions) -> list[dict]:
+    """One JSON-ready dict per game: condition, actions, target_bits, mismatched_bits (lists up
+    to done_step), done_step, solved."""
+    rows = []
+    for i, c in enumerate(np.asarray(conditions)):
+        k = int(games["done_step"][i])
+        rows.append(dict(condition=int(c), actions=[int(a) for a in games["actions"][i, :k]],
+                         target_bits=[float(x) for x in games["target_bits"][i, :k]],
+                         mismatched_bits=[float(x) for x in games["mismatched_bits"][i, :k]],
+                         done_step=k, solved=bool(games["solved"][i])))
+    return rows

@@ -1,0 +1,74 @@
+"""Q-networks of the paper (SPEC section 5), as flax modules.
+
+Both map an observation ``obs`` float32 [..., 640] (the last action's [T=40, 4 pucks, 4
+features] flattened in C order, as :class:`physim.env.PhysimEnv` gives it) to Q-values
+float32 [..., 645], one per action.
+
+* :class:`MLPQNetwork`: 640 -> 150 -> 250 -> 450 -> 645, ReLU between the layers.
+* :class:`RQNetwork`: an LSTM reads the 40 frames (16 features each) in order; its last hidden
+  state goes through one linear layer to the 645 Q-values. ``hidden`` = 16 as in the reference.
+
+Inputs are fed raw (speed, direction in [0, 2 pi), x, y), as the paper did.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import chex
+import flax.linen as nn
+import jax.numpy as jnp
+
+from physim.actions import N_ACTIONS
+
+MODELS = ("mlp", "mlp_target", "rqn")
+"""Model names: the plain MLP (no target network), the MLP with a target network, the RQN."""
+
+
+class MLPQNetwork(nn.Module):
+    """obs [..., D] -> Q [..., n_actions]; hidden layers with ReLU."""
+
+    hidden: Sequence[int] = (150, 250, 450)
+    n_actions: int = N_ACTIONS
+
+    @nn.compact
+    def __call__(self, obs):
+        x = obs
+        for width in self.hidden:
+            x = nn.relu(nn.Dense(width)(x))
+        return nn.Dense(self.n_actions)(x)
+
+
+class RQNetwork(nn.Module):
+    """obs [..., T * F] (read as [..., T, F]) -> LSTM over T -> last hidden -> Q [..., n_actions]."""
+
+    hidden: int = 16
+    n_frames: int = 40
+    n_features: int = 16
+    n_actions: int = N_ACTIONS
+
+    @nn.compact
+    def __call__(self, obs):
+        chex.assert_axis_dimension(obs, -1, self.n_frames * self.n_features)
+        batch = obs.shape[:-1]
+        seq = jnp.reshape(obs, (-1, self.n_frames, self.n_features))
+        carry, _ = nn.RNN(nn.OptimizedLSTMCell(self.hidden), return_carry=True)(seq)
+        _, h = carry  # LSTM carry is (c, h)
+        q = nn.Dense(self.n_actions)(h)
+        return jnp.reshape(q, batch + (self.n_actions,))
+
+
+def make_network(model: str, rqn_hidden: int = 16, n_frames: int = 40) -> nn.Module:
+    """The Q-network of a model name in :data:`MODELS` (ValueError otherwise)."""
+    if model not in MODELS:
+        raise ValueError(f"unknown model {model!r}: expected one of {MODELS}")
+    if model == "rqn":
+        return RQNetwork(hidden=rqn_hidden, n_frames=n_frames)
+    return MLPQNetwork()
+
+
+def uses_target_network(model: str) -> bool:
+    """The plain MLP bootstraps from its own online parameters; the other two use a target copy."""
+    if model not in MODELS:
+        raise ValueError(f"unknown model {model!r}: expected one of {MODELS}")
+    return model != "mlp"

@@ -1,0 +1,176 @@
+"""The one compiled training loop: E parallel episodes, acting and learning in ``lax`` loops.
+
+A *chunk* is one jitted call: a ``lax.while_loop`` over environment steps that runs until the
+count of completed episodes reaches a target (``chunk_episodes`` more than at its start).
+Each step, for all E episodes at once (the environment is vmapped):
+
+1. epsilon-greedy actions from the online Q-network (epsilon from completed episodes);
+2. ``env.step``; the transitions (obs, action, reward, next obs, done);
+3. learning: without replay one Adam step on the step's E transitions (``paper``: E = 1, one
+   online transition per update); with replay, add them and take ``updates_per_step`` Adam
+   steps on uniform minibatches once the buffer holds one batch;
+4. finished episodes write a record (target / mismatched bits, steps, mean loss, epsilon,
+   condition) into the chunk's record buffer, in completion order, and restart at a fresh
+   condition drawn uniformly from the training split;
+5. a hard target copy whenever the completed count crosses a multiple of ``target_every``.
+
+Python only loops over chunks (progress bar, metrics, checkpoint). Everything the loop needs
+is one pytree, :class:`Carry`, so a checkpoint is the carry and resuming continues the same
+computation. ``jax.vmap`` of a chunk over stacked carries trains several seeds in one program.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import chex
+import jax
+import jax.numpy as jnp
+from brax.envs.base import State
+from flax import struct
+
+from agents import dqn, exploration
+from agents import replay as rb
+from agents.dqn import QTrainState
+
+RECORD_FIELDS = ("target_bits", "mismatched_bits", "steps", "loss", "epsilon", "condition")
+
+
+@struct.dataclass
+class Carry:
+    """The whole training state. ts: QTrainState; env: brax State [E]; replay: ReplayBuffer or
+    None; key: PRNG key; n_completed, n_steps: int32 [] (episodes finished, env steps taken);
+    loss_sum: float32 [E], loss_n: int32 [E] (the running episodes' losses)."""
+
+    ts: QTrainState
+    env: State
+    replay: Optional[rb.ReplayBuffer]
+    key: jax.Array
+    n_completed: jax.Array
+    n_steps: jax.Array
+    loss_sum: jax.Array
+    loss_n: jax.Array
+
+
+@struct.dataclass
+class Records:
+    """Episodes finished in a chunk: each field [R] (R = chunk_episodes + n_envs), the first
+    ``n`` filled in completion order; loss is NaN for an episode without updates."""
+
+    target_bits: jax.Array
+    mismatched_bits: jax.Array
+    steps: jax.Array
+    loss: jax.Array
+    epsilon: jax.Array
+    condition: jax.Array
+    n: jax.Array
+
+
+def init_carry(cfg, env, key: jax.Array) -> Carry:
+    """A fresh run: parameters, E reset episodes and the loop key, all from ``key``."""
+    k_params, k_env, k_loop = jax.random.split(key, 3)
+    ts = dqn.create_train_state(cfg, k_params, env.observation_size)
+    env_state = jax.vmap(env.reset)(jax.random.split(k_env, cfg.n_envs))
+    buf = rb.init_replay(cfg.replay_capacity, env.observation_size) if cfg.replay else None
+    e = cfg.n_envs
+    return Carry(ts=ts, env=env_state, replay=buf, key=k_loop,
+                 n_completed=jnp.zeros((), jnp.int32), n_steps=jnp.zeros((), jnp.int32),
+                 loss_sum=jnp.zeros((e,), jnp.float32), loss_n=jnp.zeros((e,), jnp.int32))
+
+
+def _empty_records(cfg) -> Records:
+    r = cfg.chunk_episodes + cfg.n_envs
+    f = jnp.full((r,), jnp.nan, jnp.float32)
+    i = jnp.zeros((r,), jnp.int32)
+    return Records(target_bits=f, mismatched_bits=f, steps=i, loss=f, epsilon=f, condition=i,
+                   n=jnp.zeros((), jnp.int32))
+
+
+def _learn(cfg, ts: QTrainState, buf, trans: rb.Transitions, key):
+    """One step's learning; returns (ts, buf, loss float32 [], updated bool [])."""
+    if not cfg.replay:
+        ts, loss = dqn.update(cfg, ts, trans)
+        return ts, buf, loss, jnp.bool_(True)
+    buf = rb.add(buf, trans)
+    ready = buf.size >= cfg.batch_size
+
+    def one(ts, k):
+        batch = rb.sample(buf, k, cfg.batch_size)
+        return dqn.update(cfg, ts, batch)
+
+    def learn(ts):
+        ts, losses = jax.lax.scan(one, ts, jax.random.split(key, cfg.updates_per_step))
+        return ts, jnp.mean(losses)
+
+    ts, loss = jax.lax.cond(ready, learn, lambda ts: (ts, jnp.float32(jnp.nan)), ts)
+    return ts, buf, loss, ready
+
+
+def _select(mask, new, old):
+    """Per-episode select over a pytree with leading [E] axes."""
+    def pick(n, o):
+        m = jnp.reshape(mask, mask.shape + (1,) * (n.ndim - mask.ndim))
+        return jnp.where(m, n, o)
+    return jax.tree.map(pick, new, old)
+
+
+def env_step(cfg, env, carry: Carry, rec: Records, chunk_start) -> tuple[Carry, Records]:
+    """One environment step of all E episodes, with learning and bookkeeping."""
+    key, k_act, k_learn, k_reset = jax.random.split(carry.key, 4)
+    state = carry.env
+    obs = state.obs                                                  # [E, D]
+    eps = exploration.epsilon(cfg, carry.n_completed)
+    action = exploration.epsilon_greedy(k_act, dqn.q_values(carry.ts, obs), eps)  # [E]
+    nxt = jax.vmap(env.step)(state, action)
+    trans = rb.Transitions(obs=obs, action=action, reward=nxt.reward, next_obs=nxt.obs,
+                           done=nxt.done)
+    ts, buf, loss, updated = _learn(cfg, carry.ts, carry.replay, trans, k_learn)
+    loss_sum = carry.loss_sum + jnp.where(updated, loss, 0.0)
+    loss_n = carry.loss_n + updated.astype(jnp.int32)
+
+    # finished episodes: records in completion order (env index breaks ties)
+    done = nxt.done > 0                                              # [E]
+    order = carry.n_completed - chunk_start + jnp.cumsum(done) - 1
+    slot = jnp.where(done, order, rec.target_bits.shape[0])          # out of range: dropped
+    mean_loss = jnp.where(loss_n > 0, loss_sum / jnp.maximum(loss_n, 1), jnp.nan)
+    put = lambda a, v: a.at[slot].set(v.astype(a.dtype), mode="drop")
+    rec = Records(target_bits=put(rec.target_bits, nxt.info["cum_reward"]),
+                  mismatched_bits=put(rec.mismatched_bits, nxt.info["cum_mismatched"]),
+                  steps=put(rec.steps, nxt.info["n_actions"]),
+                  loss=put(rec.loss, mean_loss),
+                  epsilon=put(rec.epsilon, jnp.broadcast_to(eps, done.shape)),
+                  condition=put(rec.condition, nxt.info["condition"]),
+                  n=rec.n + jnp.sum(done, dtype=jnp.int32))
+    n_completed = carry.n_completed + jnp.sum(done, dtype=jnp.int32)
+    every = cfg.target_every
+    ts = dqn.copy_target(ts, n_completed // every > carry.n_completed // every)
+
+    fresh = jax.vmap(env.reset)(jax.random.split(k_reset, cfg.n_envs))
+    new_env = _select(done, fresh, nxt)
+    carry = Carry(ts=ts, env=new_env, replay=buf, key=key, n_completed=n_completed,
+                  n_steps=carry.n_steps + 1, loss_sum=jnp.where(done, 0.0, loss_sum),
+                  loss_n=jnp.where(done, 0, loss_n))
+    return carry, rec
+
+
+def run_chunk(cfg, env, carry: Carry, target) -> tuple[Carry, Records]:
+    """Step until ``carry.n_completed >= target`` (int32 []); the chunk's records."""
+    chex.assert_shape(carry.loss_sum, (cfg.n_envs,))
+    start = carry.n_completed
+
+    def cond(c):
+        return c[0].n_completed < target
+
+    def body(c):
+        return env_step(cfg, env, c[0], c[1], start)
+
+    return jax.lax.while_loop(cond, body, (carry, _empty_records(cfg)))
+
+
+def make_chunk_fn(cfg, env, n_seeds: Optional[int] = None):
+    """jit(run_chunk) for this config and environment; ``n_seeds``: vmapped over stacked
+    carries (seed axis first) with one shared target."""
+    fn = lambda carry, target: run_chunk(cfg, env, carry, target)
+    if n_seeds is not None:
+        fn = jax.vmap(fn, in_axes=(0, None))
+    return jax.jit(fn)

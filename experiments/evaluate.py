@@ -1,0 +1,104 @@
+"""Evaluate a policy on every condition of a split: one game per condition.
+
+    python -m experiments.evaluate --run DIR --split {train,test} [--out OUT]
+    python -m experiments.evaluate --model random --task T --seed S [--split test] --out OUT
+
+The first plays the greedy policy of the trained run in DIR (its last checkpoint); the second
+plays uniformly random actions. Writes ``OUT/eval.jsonl`` (OUT defaults to DIR), one line per
+game: condition, actions, target_bits and mismatched_bits (lists, one entry per action),
+done_step, solved; then prints a one-line JSON summary. Usage errors exit with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from agents import evaluation, training
+from agents.config import TrainConfig, make_config, make_env
+from experiments import runs
+from physim.conditions import SPLITS
+from physim.observer import TARGETS
+
+EVAL_MODELS = ("random",)
+
+
+def load_policy(run_dir: Path):
+    """(TrainConfig, greedy policy) of the run in ``run_dir`` (its latest checkpoint)."""
+    cfg = TrainConfig.from_json((run_dir / "config.json").read_text())
+    env = make_env(cfg, "train")
+    template = training.init_carry(cfg, env, jax.random.PRNGKey(cfg.seed))
+    mngr = runs.checkpoint_manager(run_dir)
+    carry = runs.restore_checkpoint(mngr, template)
+    mngr.close()
+    if carry is None:
+        raise FileNotFoundError(f"{run_dir}/checkpoint holds no checkpoint")
+    ts = carry.ts
+    return cfg, evaluation.greedy_policy(ts.apply_fn, ts.params)
+
+
+def evaluate(cfg: TrainConfig, policy, split: str, seed: int) -> list[dict]:
+    """Play every condition of ``split``; the eval.jsonl rows."""
+    env = make_env(cfg, split)
+    conditions = np.arange(env.n_conditions)
+    games = evaluation.play(env, policy, jax.random.PRNGKey(seed), conditions)
+    return evaluation.game_records(games, conditions)
+
+
+def summary(rows: list[dict]) -> dict:
+    tgt = [sum(r["target_bits"]) for r in rows]
+    mis = [sum(r["mismatched_bits"]) for r in rows]
+    return dict(games=len(rows), target_bits=float(np.mean(tgt)),
+                mismatched_bits=float(np.mean(mis)),
+                done_step=float(np.mean([r["done_step"] for r in rows])),
+                solved=float(np.mean([r["solved"] for r in rows])))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m experiments.evaluate",
+                                 description="Play a trained (or random) policy on a split.")
+    ap.add_argument("--run", type=Path, help="a training run directory")
+    ap.add_argument("--model", choices=EVAL_MODELS, help="a policy without a run")
+    ap.add_argument("--task", choices=TARGETS, help="with --model")
+    ap.add_argument("--split", choices=SPLITS, default="test")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, help="output directory (default: the run's)")
+    ap.add_argument("--hypotheses", default="reference", help="with --model")
+    ap.add_argument("--frames", type=int, default=40, help="with --model")
+    args = ap.parse_args(argv)
+    if (args.run is None) == (args.model is None):
+        ap.error("give exactly one of --run DIR or --model {random}")
+    if args.run is not None:
+        if not (args.run / "config.json").exists():
+            ap.error(f"--run: no run in {args.run} (config.json missing)")
+        try:
+            cfg, policy = load_policy(args.run)
+        except (FileNotFoundError, ValueError) as e:
+            ap.error(f"--run: {e}")
+        out = args.run if args.out is None else args.out
+        name = cfg.model
+    else:
+        if args.task is None:
+            ap.error(f"--model {args.model} needs --task")
+        if args.out is None:
+            ap.error(f"--model {args.model} needs --out")
+        try:
+            cfg = make_config("paper", task=args.task, seed=args.seed,
+                              hypotheses=args.hypotheses, n_frames=args.frames)
+        except ValueError as e:
+            ap.error(str(e))
+        policy = evaluation.random_policy()
+        out, name = args.out, args.model
+    rows = evaluate(cfg, policy, args.split, args.seed)
+    runs.atomic_write_text(out / "eval.jsonl", runs.jsonl_text(rows))
+    print(json.dumps(dict(model=name, task=cfg.task, split=args.split, **summary(rows))))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

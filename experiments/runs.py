@@ -1,0 +1,96 @@
+"""Run directories on disk: atomic files, the metrics log, orbax checkpoints.
+
+A run directory holds ``config.json`` (the TrainConfig), ``metrics.jsonl`` (one line per
+training episode, appended after every chunk, then fsynced) and ``checkpoint/`` (orbax, the
+whole training carry, after every chunk, the last two kept). Metrics are written *before* the
+checkpoint of the same chunk, so after a crash the log holds at least the checkpoint's
+episodes; ``--resume`` cuts it back to exactly those and goes on from the checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Callable, Iterable
+
+import jax
+import orbax.checkpoint as ocp
+
+
+def atomic_write(path: Path, write: Callable[[str], None]) -> None:
+    """Call ``write(tmp_path)`` then rename onto ``path``: readers never see half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    def write(tmp):
+        with open(tmp, "w") as f:
+            f.write(text)
+    atomic_write(path, write)
+
+
+def json_safe(x):
+    """NaN / inf -> None (JSON has no NaN)."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def jsonl_text(rows: Iterable[dict]) -> str:
+    return "".join(json.dumps({k: json_safe(v) for k, v in r.items()}) + "\n" for r in rows)
+
+
+def append_jsonl(path: Path, rows: list[dict]) -> None:
+    """Append rows and fsync (the log grows while a run goes on)."""
+    if not rows:
+        return
+    with open(path, "a") as f:
+        f.write(jsonl_text(rows))
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def read_jsonl(path: Path) -> list[dict]:
+    path = Path(path)
+    if not path.exists():
+        return []
+    with open(path) as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def truncate_jsonl(path: Path, n: int) -> None:
+    """Keep the first ``n`` lines (atomically)."""
+    rows = read_jsonl(path)[:n]
+    atomic_write_text(path, jsonl_text(rows))
+
+
+def checkpoint_manager(run_dir: Path) -> ocp.CheckpointManager:
+    return ocp.CheckpointManager(
+        Path(run_dir).absolute() / "checkpoint",
+        options=ocp.CheckpointManagerOptions(max_to_keep=2, create=True))
+
+
+def save_checkpoint(mngr: ocp.CheckpointManager, step: int, carry) -> None:
+    mngr.save(step, args=ocp.args.StandardSave(carry))
+    mngr.wait_until_finished()
+
+
+def restore_checkpoint(mngr: ocp.CheckpointManager, template):
+    """The latest checkpoint restored into the structure of ``template`` (None if none)."""
+    step = mngr.latest_step()
+    if step is None:
+        return None
+    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, template)
+    return mngr.restore(step, args=ocp.args.StandardRestore(abstract))

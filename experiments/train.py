@@ -1,0 +1,185 @@
+"""Train a Q-learning agent on the active-inference task (SPEC section 5).
+
+    python -m experiments.train --task {mass,force} --model {mlp,mlp_target,rqn} \\
+        --episodes N --seed S --preset {paper,fast} --out DIR [--seeds K] [--resume]
+
+Writes ``DIR/config.json``, ``DIR/metrics.jsonl`` (one line per training episode: episode,
+target_bits, mismatched_bits, steps, loss, epsilon, condition, seed) and ``DIR/checkpoint/``
+(orbax, after every chunk of ``chunk_episodes``). ``--seeds K`` trains seeds S..S+K-1 in one
+compiled program (vmapped) and writes one run directory per seed, ``DIR/seed_<s>``.
+``--resume`` continues each run from its last checkpoint (``--episodes`` may extend it) and
+ends with the same metrics as an uninterrupted run. Without ``--resume`` an existing run in
+DIR is an error (nothing is overwritten). Usage errors exit with code 2 and one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm import tqdm
+
+from agents.config import PRESETS, TrainConfig, make_config, make_env
+from agents.networks import MODELS
+from agents import training
+from experiments import runs
+from physim.observer import TARGETS
+
+
+def run_dirs(out: Path, seed: int, n_seeds: int) -> list[Path]:
+    """DIR itself for one seed; DIR/seed_<s> for each of several."""
+    if n_seeds == 1:
+        return [Path(out)]
+    return [Path(out) / f"seed_{seed + k}" for k in range(n_seeds)]
+
+
+def _stack(trees):
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
+
+
+def _records(rec, k: Optional[int], first_episode: int, episodes: int, seed: int) -> list[dict]:
+    """A chunk's records of seed k (None: unvmapped) as metrics rows, cut at ``episodes``."""
+    get = (lambda a: np.asarray(a)) if k is None else (lambda a: np.asarray(a)[k])
+    n = int(get(rec.n))
+    rows = []
+    for i in range(n):
+        ep = first_episode + i
+        if ep >= episodes:
+            break
+        rows.append(dict(episode=ep, target_bits=float(get(rec.target_bits)[i]),
+                         mismatched_bits=float(get(rec.mismatched_bits)[i]),
+                         steps=int(get(rec.steps)[i]), loss=float(get(rec.loss)[i]),
+                         epsilon=float(get(rec.epsilon)[i]),
+                         condition=int(get(rec.condition)[i]), seed=seed))
+    return rows
+
+
+def train(cfg: TrainConfig, dirs: list[Path], resume: bool = False, progress: bool = True):
+    """Train seeds cfg.seed .. cfg.seed + len(dirs) - 1 into ``dirs``; returns the carry
+    (stacked over seeds when there are several)."""
+    n_seeds = len(dirs)
+    cfgs = [dataclasses.replace(cfg, seed=cfg.seed + k) for k in range(n_seeds)]
+    env = make_env(cfg, "train")
+    carries = []
+    mngrs = [runs.checkpoint_manager(d) for d in dirs]
+    for c, d, m in zip(cfgs, dirs, mngrs):
+        d.mkdir(parents=True, exist_ok=True)
+        runs.atomic_write_text(d / "config.json", c.to_json())
+        fresh = training.init_carry(c, env, jax.random.PRNGKey(c.seed))
+        restored = runs.restore_checkpoint(m, fresh) if resume else None
+        carry = fresh if restored is None else restored
+        runs.truncate_jsonl(d / "metrics.jsonl", min(int(carry.n_completed), cfg.episodes))
+        carries.append(carry)
+    vmapped = n_seeds > 1
+    carry = _stack(carries) if vmapped else carries[0]
+    chunk = training.make_chunk_fn(cfg, env, n_seeds if vmapped else None)
+
+    done = lambda: np.atleast_1d(np.asarray(carry.n_completed))
+    start = int(done().min())
+    bar = tqdm(total=cfg.episodes, initial=min(start, cfg.episodes), unit="ep",
+               disable=not progress, desc=f"{cfg.task}/{cfg.model}/{cfg.preset}")
+    c_ep = cfg.chunk_episodes
+    while int(done().min()) < cfg.episodes:
+        before = done()
+        target = int(min(((before // c_ep) + 1).min() * c_ep, cfg.episodes))
+        carry, rec = chunk(carry, jnp.int32(target))
+        after = done()
+        tail = []
+        for k, (c, d) in enumerate(zip(cfgs, dirs)):
+            rows = _records(rec, k if vmapped else None, int(before[k]), cfg.episodes, c.seed)
+            runs.append_jsonl(d / "metrics.jsonl", rows)
+            tail += rows
+        for k, (d, m) in enumerate(zip(dirs, mngrs)):
+            one = jax.tree.map(lambda a: a[k], carry) if vmapped else carry
+            runs.save_checkpoint(m, int(after[k]), one)
+        bar.update(min(int(after.min()), cfg.episodes) - bar.n)
+        if tail:
+            bar.set_postfix(target_bits=f"{np.mean([r['target_bits'] for r in tail]):.2f}")
+    bar.close()
+    for m in mngrs:
+        m.close()
+    return carry
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.train",
+        description="Train a Q-learning agent on physim's active-inference task.")
+    ap.add_argument("--task", choices=TARGETS, default="mass")
+    ap.add_argument("--model", choices=MODELS, default="rqn")
+    ap.add_argument("--preset", choices=PRESETS, default="paper")
+    ap.add_argument("--episodes", type=int, default=None, help="training episodes (1000)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seeds", type=int, default=1, help="train seeds S..S+K-1 at once")
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--resume", action="store_true", help="continue DIR's run(s)")
+    ap.add_argument("--n-envs", type=int, default=None, help="parallel episodes (preset's)")
+    ap.add_argument("--hypotheses", default=None, help="'reference' or 'small:MxF'")
+    ap.add_argument("--frames", type=int, default=None, help="frames per action (40)")
+    ap.add_argument("--chunk-episodes", type=int, default=None)
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    if args.seeds < 1:
+        ap.error("--seeds must be >= 1")
+    if args.episodes is not None and args.episodes < 1:
+        ap.error("--episodes must be >= 1")
+    return ap, args
+
+
+def config_from_args(ap, args) -> tuple[TrainConfig, list[Path]]:
+    dirs = run_dirs(args.out, args.seed, args.seeds)
+    if args.resume:
+        missing = [d for d in dirs if not (d / "config.json").exists()]
+        if missing:
+            ap.error(f"--resume: no run in {missing[0]} (config.json missing)")
+        cfg = TrainConfig.from_json((dirs[0] / "config.json").read_text())
+        cfg = dataclasses.replace(cfg, seed=args.seed)
+        if args.episodes is not None:
+            cfg = dataclasses.replace(cfg, episodes=args.episodes)
+        return cfg, dirs
+    taken = [d for d in dirs if (d / "config.json").exists() or (d / "metrics.jsonl").exists()]
+    if taken:
+        ap.error(f"{taken[0]} already holds a run: pass --resume or choose another --out")
+    overrides = dict(task=args.task, model=args.model, seed=args.seed,
+                     episodes=1000 if args.episodes is None else args.episodes)
+    for name, value in (("n_envs", args.n_envs), ("hypotheses", args.hypotheses),
+                        ("n_frames", args.frames), ("chunk_episodes", args.chunk_episodes)):
+        if value is not None:
+            overrides[name] = value
+    if "n_envs" in overrides and args.preset == "paper":
+        overrides["batch_size"] = overrides["n_envs"]
+    try:
+        cfg = make_config(args.preset, **overrides)
+    except ValueError as e:
+        ap.error(str(e))
+    return cfg, dirs
+
+
+def main(argv=None):
+    ap, args = parse_args(argv)
+    cfg, dirs = config_from_args(ap, args)
+    t0 = time.perf_counter()
+    train(cfg, dirs, resume=args.resume, progress=not args.no_progress)
+    wall = time.perf_counter() - t0
+    summary = []
+    for d in dirs:
+        rows = runs.read_jsonl(d / "metrics.jsonl")
+        last = rows[-100:]
+        summary.append(dict(run=str(d), episodes=len(rows),
+                            target_bits_last100=float(np.mean([r["target_bits"] for r in last])),
+                            steps_last100=float(np.mean([r["steps"] for r in last]))))
+    print(json.dumps(dict(task=cfg.task, model=cfg.model, preset=cfg.preset,
+                          wall_s=round(wall, 1), runs=summary)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
