@@ -21,6 +21,7 @@ action (40; fewer only for tests).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import re
 from typing import Optional
@@ -130,7 +131,16 @@ def parse_hypotheses(text: str) -> Optional[tuple[int, int]]:
 
 
 def make_env(cfg: TrainConfig, split: str = "train", condition: Optional[int] = None):
-    """The :class:`physim.env.PhysimEnv` a run trains (split "train") or is evaluated on."""
+    """The :class:`physim.env.PhysimEnv` a run trains (split "train") or is evaluated on.
+
+    Cached on the fields that matter, so that runs of one process share an environment and
+    with it their compiled programs."""
+    return _make_env(cfg.task, cfg.hypotheses, cfg.n_frames, cfg.resync_frames, split,
+                     condition)
+
+
+@functools.lru_cache(maxsize=16)
+def _make_env(task, hypotheses, n_frames, resync_frames, split, condition):
     from physim.conditions import draw_reference, make_condition_set
     from physim.env import PhysimEnv
     from physim.hypotheses import small_space
@@ -139,14 +149,14 @@ def make_env(cfg: TrainConfig, split: str = "train", condition: Optional[int] = 
     from physim.conditions import SPLITS
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r}: expected one of {SPLITS}")
-    cfg_obs = ObserverConfig(n_frames=cfg.n_frames, resync_frames=cfg.resync_frames)
-    small = parse_hypotheses(cfg.hypotheses)
+    cfg_obs = ObserverConfig(n_frames=n_frames, resync_frames=resync_frames)
+    small = parse_hypotheses(hypotheses)
     if small is None:
-        return PhysimEnv(cfg.task, split=split, condition=condition, cfg_obs=cfg_obs)
+        return PhysimEnv(task, split=split, condition=condition, cfg_obs=cfg_obs)
     space = small_space(*small)
     _, train, test = draw_reference()
     conds = train if split == "train" else test
     conds = make_condition_set(conds.pos, conds.vel, conds.mass_index % small[0],
                                conds.force_index % small[1], space)
-    return PhysimEnv(cfg.task, split=split, condition=condition, cfg_obs=cfg_obs, space=space,
+    return PhysimEnv(task, split=split, condition=condition, cfg_obs=cfg_obs, space=space,
                      conditions=conds)

@@ -9,6 +9,7 @@ parameters (through ``stop_gradient``), as the paper's first model does.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import jax
@@ -27,12 +28,19 @@ class QTrainState(train_state.TrainState):
     target_params: Any = struct.field(pytree_node=True, default=None)
 
 
+@functools.lru_cache(maxsize=None)
+def _adam(learning_rate: float) -> optax.GradientTransformation:
+    """One optimizer object per rate: it is static pytree metadata of the train state, so a
+    fresh one per run would change the treedef and recompile the training loop."""
+    return optax.adam(learning_rate)
+
+
 def create_train_state(cfg, key: jax.Array, obs_size: int) -> QTrainState:
     """Fresh parameters (from ``key``), Adam(cfg.learning_rate), target = online copy."""
     net = make_network(cfg.model, cfg.rqn_hidden, cfg.n_frames)
     params = net.init(key, jnp.zeros((obs_size,), jnp.float32))
     return QTrainState.create(apply_fn=net.apply, params=params,
-                              tx=optax.adam(cfg.learning_rate), target_params=params)
+                              tx=_adam(cfg.learning_rate), target_params=params)
 
 
 def bootstrap_params(cfg, ts: QTrainState):

@@ -2,13 +2,16 @@
 
 :func:`play` resets one episode per condition (vmapped) and steps them together until every
 one is done (at most 24 actions); steps after an episode's ``done`` are computed but not
-recorded. A policy is ``policy(key, obs [N, D]) -> int32 [N]``; :func:`greedy_policy` (a
-trained Q-network, no exploration) and :func:`random_policy` (the baseline) make them.
+recorded. A :class:`Policy` is an action function and its parameters; :func:`greedy_policy`
+(a trained Q-network, no exploration) and :func:`random_policy` (the baseline) make them.
+Compiled programs are cached per (environment, action function), so evaluating several runs
+of one model compiles once.
 """
 
 from __future__ import annotations
 
-from typing import Callable
+import functools
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -18,17 +21,34 @@ from agents import exploration
 from physim.env import MAX_ACTIONS
 
 
-def greedy_policy(apply_fn, params) -> Callable:
-    """argmax_a Q(obs, a) of the given network parameters."""
-    return lambda key, obs: exploration.greedy(apply_fn(params, obs))
+class Policy(NamedTuple):
+    """``act(params, key, obs [N, D]) -> int32 [N]`` (a hashable function: it keys the compile
+    cache) and its ``params`` (any pytree, traced)."""
+
+    act: Callable
+    params: Any = None
 
 
-def random_policy() -> Callable:
+@functools.lru_cache(maxsize=None)
+def _greedy_act(apply_fn):
+    return lambda params, key, obs: exploration.greedy(apply_fn(params, obs))
+
+
+def greedy_policy(apply_fn, params) -> Policy:
+    """argmax_a Q(obs, a) of a network (``apply_fn``, e.g. ``module.apply``) at ``params``."""
+    return Policy(_greedy_act(apply_fn), params)
+
+
+def _random_act(params, key, obs):
+    return exploration.random_actions(key, obs.shape[:-1])
+
+
+def random_policy() -> Policy:
     """Uniform over the 645 actions."""
-    return lambda key, obs: exploration.random_actions(key, obs.shape[:-1])
+    return Policy(_random_act)
 
 
-def play(env, policy: Callable, key: jax.Array, conditions) -> dict:
+def play(env, policy: Policy, key: jax.Array, conditions) -> dict:
     """Play one game per condition index in ``conditions`` (int [N]) with ``policy``.
 
     Returns numpy arrays: actions int32 [N, 24], target_bits / mismatched_bits float32 [N, 24]
@@ -40,15 +60,15 @@ def play(env, policy: Callable, key: jax.Array, conditions) -> dict:
         raise ValueError("conditions must be a 1-D integer array")
     if conditions.size and (conditions.min() < 0 or conditions.max() >= env.n_conditions):
         raise ValueError(f"conditions must lie in 0..{env.n_conditions - 1}")
-    out = _play(env, policy, key, jnp.asarray(conditions, jnp.int32))
+    out = _play_fn(env, policy.act)(policy.params, key, jnp.asarray(conditions, jnp.int32))
     return {k: np.asarray(v) for k, v in out.items()}
 
 
-def _play(env, policy, key, conditions):
-    n = conditions.shape[0]
-
+@functools.lru_cache(maxsize=32)
+def _play_fn(env, act):
     @jax.jit
-    def run(key, conditions):
+    def run(params, key, conditions):
+        n = conditions.shape[0]
         state = jax.vmap(env.reset_to)(conditions)
         z_i = jnp.zeros((n, MAX_ACTIONS), jnp.int32)
         z_f = jnp.zeros((n, MAX_ACTIONS), jnp.float32)
@@ -61,7 +81,7 @@ def _play(env, policy, key, conditions):
         def body(c):
             state, key, t, ended, acts, tgt, mis, done_step = c
             key, k = jax.random.split(key)
-            a = policy(k, state.obs)
+            a = act(params, k, state.obs)
             nxt = jax.vmap(env.step)(state, a)
             live = ~ended
             acts = acts.at[:, t].set(jnp.where(live, a, 0))
@@ -76,7 +96,7 @@ def _play(env, policy, key, conditions):
         return dict(actions=acts, target_bits=tgt, mismatched_bits=mis, done_step=done_step,
                     solved=solved)
 
-    return run(key, conditions)
+    return run
 
 
 def game_records(games: dict, conditions) -> list[dict]:

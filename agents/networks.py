@@ -13,6 +13,7 @@ Inputs are fed raw (speed, direction in [0, 2 pi), x, y), as the paper did.
 
 from __future__ import annotations
 
+import functools
 from typing import Sequence
 
 import chex
@@ -58,8 +59,10 @@ class RQNetwork(nn.Module):
         return jnp.reshape(q, batch + (self.n_actions,))
 
 
+@functools.lru_cache(maxsize=None)
 def make_network(model: str, rqn_hidden: int = 16, n_frames: int = 40) -> nn.Module:
-    """The Q-network of a model name in :data:`MODELS` (ValueError otherwise)."""
+    """The Q-network of a model name in :data:`MODELS` (ValueError otherwise). One instance
+    per setting, so its ``apply`` keys compile caches."""
     if model not in MODELS:
         raise ValueError(f"unknown model {model!r}: expected one of {MODELS}")
     if model == "rqn":

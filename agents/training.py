@@ -21,6 +21,8 @@ computation. ``jax.vmap`` of a chunk over stacked carries trains several seeds i
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from typing import Optional
 
 import chex
@@ -169,7 +171,13 @@ def run_chunk(cfg, env, carry: Carry, target) -> tuple[Carry, Records]:
 
 def make_chunk_fn(cfg, env, n_seeds: Optional[int] = None):
     """jit(run_chunk) for this config and environment; ``n_seeds``: vmapped over stacked
-    carries (seed axis first) with one shared target."""
+    carries (seed axis first) with one shared target. Cached: the seed and the episode count
+    do not enter the program, so runs that differ only in those share one compile."""
+    return _chunk_fn(dataclasses.replace(cfg, seed=0, episodes=1), env, n_seeds)
+
+
+@functools.lru_cache(maxsize=16)
+def _chunk_fn(cfg, env, n_seeds):
     fn = lambda carry, target: run_chunk(cfg, env, carry, target)
     if n_seeds is not None:
         fn = jax.vmap(fn, in_axes=(0, None))

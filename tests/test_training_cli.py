@@ -1,0 +1,106 @@
+"""experiments.train / experiments.evaluate end to end, at tiny settings (4 x 4 hypotheses, 10
+frames per action, a handful of episodes). In-process calls share compiled programs."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from experiments import evaluate, train
+from experiments.runs import read_jsonl
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--model", "rqn", "--hypotheses", "small:4x4", "--frames", "10", "--chunk-episodes", "2",
+        "--no-progress"]
+FIELDS = {"episode", "target_bits", "mismatched_bits", "steps", "loss", "epsilon"}
+
+
+def _train(out, *extra):
+    assert train.main(TINY + ["--out", str(out), *extra]) == 0
+
+
+@pytest.fixture(scope="module")
+def run4(tmp_path_factory):
+    d = tmp_path_factory.mktemp("runs") / "a"
+    _train(d, "--episodes", "5", "--seed", "3")
+    return d
+
+
+def test_train_writes_config_metrics_checkpoint(run4):
+    cfg = json.loads((run4 / "config.json").read_text())
+    assert cfg["model"] == "rqn" and cfg["episodes"] == 5 and cfg["seed"] == 3
+    rows = read_jsonl(run4 / "metrics.jsonl")
+    assert [r["episode"] for r in rows] == list(range(5))
+    for r in rows:
+        assert FIELDS <= set(r) and 1 <= r["steps"] <= 24 and r["epsilon"] == 0.5
+        assert r["loss"] is not None and r["loss"] >= 0
+    assert any((run4 / "checkpoint").iterdir())
+
+
+def test_same_seed_same_metrics(run4, tmp_path):
+    _train(tmp_path / "b", "--episodes", "5", "--seed", "3")
+    assert (tmp_path / "b" / "metrics.jsonl").read_bytes() == (run4 / "metrics.jsonl").read_bytes()
+    _train(tmp_path / "c", "--episodes", "5", "--seed", "4")
+    assert (tmp_path / "c" / "metrics.jsonl").read_bytes() != (run4 / "metrics.jsonl").read_bytes()
+
+
+def test_resume_equals_uninterrupted(run4, tmp_path):
+    d = tmp_path / "r"
+    _train(d, "--episodes", "2", "--seed", "3")
+    # a crash after the metrics of a chunk were written but before its checkpoint: extra line
+    with open(d / "metrics.jsonl", "a") as f:
+        f.write(json.dumps({"episode": 2, "target_bits": -1.0}) + "\n")
+    assert train.main(["--resume", "--seed", "3", "--episodes", "5", "--out", str(d),
+                       "--no-progress"]) == 0
+    assert (d / "metrics.jsonl").read_bytes() == (run4 / "metrics.jsonl").read_bytes()
+
+
+def test_seeds_train_in_one_program(run4, tmp_path):
+    _train(tmp_path / "s", "--episodes", "5", "--seed", "2", "--seeds", "2")
+    rows = {s: read_jsonl(tmp_path / "s" / f"seed_{s}" / "metrics.jsonl") for s in (2, 3)}
+    assert all(len(r) == 5 for r in rows.values())
+    assert json.loads((tmp_path / "s" / "seed_3" / "config.json").read_text())["seed"] == 3
+    # seed 3 inside the vmapped program draws the same conditions as seed 3 alone
+    alone = read_jsonl(run4 / "metrics.jsonl")
+    assert [r["condition"] for r in rows[3]] == [r["condition"] for r in alone]
+    assert [r["condition"] for r in rows[2]] != [r["condition"] for r in rows[3]]
+
+
+def test_evaluate_run_and_random(run4, tmp_path):
+    assert evaluate.main(["--run", str(run4), "--split", "test", "--out", str(tmp_path / "e")]) == 0
+    games = read_jsonl(tmp_path / "e" / "eval.jsonl")
+    assert [g["condition"] for g in games] == list(range(20))
+    for g in games:
+        k = g["done_step"]
+        assert 1 <= k <= 24 and len(g["actions"]) == len(g["target_bits"]) == k
+        assert len(g["mismatched_bits"]) == k
+        assert g["solved"] == (sum(g["target_bits"]) >= 0.95 * 2.0) or k == 24
+    assert evaluate.main(["--model", "random", "--task", "mass", "--hypotheses", "small:4x4",
+                          "--frames", "10", "--split", "train", "--out", str(tmp_path / "z")]) == 0
+    assert len(read_jsonl(tmp_path / "z" / "eval.jsonl")) == 60
+
+
+@pytest.mark.parametrize("module,args", [
+    ("experiments.train", ["--task", "size", "--out", "x"]),
+    ("experiments.train", ["--model", "cnn", "--out", "x"]),
+    ("experiments.train", ["--resume", "--out", "no/such/dir"]),
+    ("experiments.evaluate", ["--run", "no/such/dir"]),
+    ("experiments.evaluate", ["--model", "oracle", "--task", "mass", "--out", "x"]),
+])
+def test_usage_errors_exit_2(module, args, tmp_path):
+    p = subprocess.run([sys.executable, "-m", module, *args], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stderr
+    last = p.stderr.strip().splitlines()[-1]
+    assert "error:" in last
+    assert not (tmp_path / "x").exists()
+
+
+def test_existing_run_is_not_overwritten(run4):
+    before = (run4 / "metrics.jsonl").read_bytes()
+    with pytest.raises(SystemExit) as e:
+        train.main(TINY + ["--out", str(run4), "--episodes", "5"])
+    assert e.value.code == 2
+    assert (run4 / "metrics.jsonl").read_bytes() == before
