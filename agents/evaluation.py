@@ -22,8 +22,9 @@ from physim.env import MAX_ACTIONS
 
 
 class Policy(NamedTuple):
-    """``act(params, key, obs [N, D]) -> int32 [N]`` (a hashable function: it keys the compile
-    cache) and its ``params`` (any pytree, traced)."""
+    """``act(params, key, state) -> int32 [N]`` where ``state`` is the environment's brax
+    State of the N games (``state.obs`` [N, D]; planners read ``state.pipeline_state``); a
+    hashable function (it keys the compile cache) and its ``params`` (any pytree, traced)."""
 
     act: Callable
     params: Any = None
@@ -31,7 +32,7 @@ class Policy(NamedTuple):
 
 @functools.lru_cache(maxsize=None)
 def _greedy_act(apply_fn):
-    return lambda params, key, obs: exploration.greedy(apply_fn(params, obs))
+    return lambda params, key, state: exploration.greedy(apply_fn(params, state.obs))
 
 
 def greedy_policy(apply_fn, params) -> Policy:
@@ -39,8 +40,8 @@ def greedy_policy(apply_fn, params) -> Policy:
     return Policy(_greedy_act(apply_fn), params)
 
 
-def _random_act(params, key, obs):
-    return exploration.random_actions(key, obs.shape[:-1])
+def _random_act(params, key, state):
+    return exploration.random_actions(key, state.obs.shape[:-1])
 
 
 def random_policy() -> Policy:
@@ -81,7 +82,7 @@ def _play_fn(env, act):
         def body(c):
             state, key, t, ended, acts, tgt, mis, done_step = c
             key, k = jax.random.split(key)
-            a = act(params, k, state.obs)
+            a = act(params, k, state)
             nxt = jax.vmap(env.step)(state, a)
             live = ~ended
             acts = acts.at[:, t].set(jnp.where(live, a, 0))
