@@ -46,6 +46,7 @@ class TrainConfig:
     learning_rate: float = 1e-4
     double_q: bool = False
     rqn_hidden: int = 16
+    q_init: float = 0.0
     # exploration and target network, in completed episodes
     eps_start: float = 0.5
     eps_decay: float = 0.95

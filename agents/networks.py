@@ -8,7 +8,10 @@ float32 [..., 645], one per action.
 * :class:`RQNetwork`: an LSTM reads the 40 frames (16 features each) in order; its last hidden
   state goes through one linear layer to the 645 Q-values. ``hidden`` = 16 as in the reference.
 
-Inputs are fed raw (speed, direction in [0, 2 pi), x, y), as the paper did.
+Inputs are fed raw (speed, direction in [0, 2 pi), x, y), as the paper did. ``q_init`` is the
+initial bias of the output layer (0 as usual; a positive value is optimistic initialisation:
+every reward here is >= 0 in expectation, so with zero-initialised Q-values any action the
+agent has tried looks better than the 644 it has not, and the greedy policy locks onto it).
 """
 
 from __future__ import annotations
@@ -31,13 +34,14 @@ class MLPQNetwork(nn.Module):
 
     hidden: Sequence[int] = (150, 250, 450)
     n_actions: int = N_ACTIONS
+    q_init: float = 0.0
 
     @nn.compact
     def __call__(self, obs):
         x = obs
         for width in self.hidden:
             x = nn.relu(nn.Dense(width)(x))
-        return nn.Dense(self.n_actions)(x)
+        return nn.Dense(self.n_actions, bias_init=nn.initializers.constant(self.q_init))(x)
 
 
 class RQNetwork(nn.Module):
@@ -47,6 +51,7 @@ class RQNetwork(nn.Module):
     n_frames: int = 40
     n_features: int = 16
     n_actions: int = N_ACTIONS
+    q_init: float = 0.0
 
     @nn.compact
     def __call__(self, obs):
@@ -55,19 +60,20 @@ class RQNetwork(nn.Module):
         seq = jnp.reshape(obs, (-1, self.n_frames, self.n_features))
         carry, _ = nn.RNN(nn.OptimizedLSTMCell(self.hidden), return_carry=True)(seq)
         _, h = carry  # LSTM carry is (c, h)
-        q = nn.Dense(self.n_actions)(h)
+        q = nn.Dense(self.n_actions, bias_init=nn.initializers.constant(self.q_init))(h)
         return jnp.reshape(q, batch + (self.n_actions,))
 
 
 @functools.lru_cache(maxsize=None)
-def make_network(model: str, rqn_hidden: int = 16, n_frames: int = 40) -> nn.Module:
+def make_network(model: str, rqn_hidden: int = 16, n_frames: int = 40,
+                 q_init: float = 0.0) -> nn.Module:
     """The Q-network of a model name in :data:`MODELS` (ValueError otherwise). One instance
     per setting, so its ``apply`` keys compile caches."""
     if model not in MODELS:
         raise ValueError(f"unknown model {model!r}: expected one of {MODELS}")
     if model == "rqn":
-        return RQNetwork(hidden=rqn_hidden, n_frames=n_frames)
-    return MLPQNetwork()
+        return RQNetwork(hidden=rqn_hidden, n_frames=n_frames, q_init=q_init)
+    return MLPQNetwork(q_init=q_init)
 
 
 def uses_target_network(model: str) -> bool:

@@ -80,6 +80,12 @@ def init_carry(cfg, env, key: jax.Array) -> Carry:
                  loss_sum=jnp.zeros((e,), jnp.float32), loss_n=jnp.zeros((e,), jnp.int32))
 
 
+def carry_shapes(cfg, env) -> Carry:
+    """The Carry's structure with ShapeDtypeStruct leaves (a restore template; computes
+    nothing)."""
+    return jax.eval_shape(lambda k: init_carry(cfg, env, k), jax.random.PRNGKey(0))
+
+
 def _empty_records(cfg) -> Records:
     r = cfg.chunk_episodes + cfg.n_envs
     f = jnp.full((r,), jnp.nan, jnp.float32)

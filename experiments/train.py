@@ -73,9 +73,9 @@ def train(cfg: TrainConfig, dirs: list[Path], resume: bool = False, progress: bo
     for c, d, m in zip(cfgs, dirs, mngrs):
         d.mkdir(parents=True, exist_ok=True)
         runs.atomic_write_text(d / "config.json", c.to_json())
-        fresh = training.init_carry(c, env, jax.random.PRNGKey(c.seed))
-        restored = runs.restore_checkpoint(m, fresh) if resume else None
-        carry = fresh if restored is None else restored
+        restored = runs.restore_checkpoint(m, training.carry_shapes(c, env)) if resume else None
+        carry = training.init_carry(c, env, jax.random.PRNGKey(c.seed)) if restored is None \
+            else restored
         runs.truncate_jsonl(d / "metrics.jsonl", min(int(carry.n_completed), cfg.episodes))
         carries.append(carry)
     vmapped = n_seeds > 1
@@ -125,6 +125,8 @@ def parse_args(argv=None):
     ap.add_argument("--hypotheses", default=None, help="'reference' or 'small:MxF'")
     ap.add_argument("--frames", type=int, default=None, help="frames per action (40)")
     ap.add_argument("--chunk-episodes", type=int, default=None)
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="override any TrainConfig field, e.g. --set gamma=0.9 (repeatable)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     if args.seeds < 1:
@@ -154,6 +156,16 @@ def config_from_args(ap, args) -> tuple[TrainConfig, list[Path]]:
                         ("n_frames", args.frames), ("chunk_episodes", args.chunk_episodes)):
         if value is not None:
             overrides[name] = value
+    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
+    for item in args.set:
+        name, sep, value = item.partition("=")
+        if not sep or name not in fields or name in ("task", "model", "preset"):
+            ap.error(f"--set {item!r}: expected FIELD=VALUE with FIELD a TrainConfig field")
+        kind = type(getattr(TrainConfig(), name))
+        try:
+            overrides[name] = (value.lower() in ("1", "true", "yes")) if kind is bool else kind(value)
+        except ValueError:
+            ap.error(f"--set {item!r}: {value!r} is not a {kind.__name__}")
     if "n_envs" in overrides and args.preset == "paper":
         overrides["batch_size"] = overrides["n_envs"]
     try:

@@ -40,6 +40,16 @@ def test_network_shapes_and_sizes():
     assert uses_target_network("rqn")
 
 
+def test_optimistic_initialisation():
+    """q_init is the output bias: with zero input the MLP's hidden layers are zero."""
+    mlp = make_network("mlp", q_init=5.0)
+    p = mlp.init(jax.random.PRNGKey(0), jnp.zeros(640))
+    np.testing.assert_allclose(mlp.apply(p, jnp.zeros(640)), np.full(645, 5.0))
+    rqn = make_network("rqn", q_init=5.0)
+    p = rqn.init(jax.random.PRNGKey(0), jnp.zeros(640))
+    np.testing.assert_allclose(p["params"]["Dense_0"]["bias"], np.full(645, 5.0))
+
+
 def test_rqn_reads_frames_in_order():
     """Reversing the 40 frames changes the RQN's output (it is recurrent), not the shape."""
     rqn = make_network("rqn")
