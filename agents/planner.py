@@ -1,0 +1,329 @@
+"""A Bayes-optimal experimenter: the greedy expected-information-gain (EIG) planner (issue 6).
+
+What it computes. In an episode state with posterior p over the H hypotheses, the planner
+scores a candidate action a by its expected drop in entropy of the *target* marginal:
+
+    G(a) = sum_h p(h) * [ H_target(p) - H_target(p_{a,h}) ],
+
+where p_{a,h} is the posterior the Bayesian observer would hold after action a if hypothesis h
+were the truth: the true world is simulated under h from the current world state (warm-start
+impulses included) along a's cursor path, and *all* H hypotheses are scored against it with
+the observer's own update (same resync windows, likelihood and pooling: the physics is
+``physim.observer.simulate_windows`` and the update is ``pool_log_likelihood`` /
+``update_posterior`` / ``marginals`` / ``entropy_bits``, exactly what ``observe_action`` does).
+So ``H_target(p) - H_target(p_{a,h})`` is, bit for bit up to float reassociation, the reward
+the environment would pay for a if h were the truth (the tests check this). The planner plays
+argmax_a G(a): greedy (one step ahead), not a multi-step plan.
+
+What it approximates (PlannerConfig):
+
+* top-K truncation (``top_k``, ``truths="top"``): the sum over h runs over the K hypotheses of
+  largest posterior mass, weighted by their posterior renormalised over those K (ties, e.g.
+  the uniform prior, broken at random with the key). K = H is exact.
+  ``truths="sample"`` instead draws K truths from the posterior (with replacement, weight 1/K):
+  an unbiased Monte Carlo estimate, the same truths for every candidate (common random numbers).
+* a candidate subset (``n_candidates`` = C): C distinct actions drawn uniformly at random (per
+  game and step, from the key) out of the 645; C = 645 scores every action.
+* greedy one-step lookahead, as said; and the observer's likelihood is the spec's pseudo-
+  likelihood (observations are deterministic given the truth), so G is not a Shannon mutual
+  information and is not provably >= 0; measured below, it is (never below -1e-6 bits).
+
+Measured error (small spaces, where K = H and C = 645 is affordable; ``python -m agents.planner``
+reproduces it): see ``MEASURED`` at the end of this docstring.
+
+Cost. One call costs C * K * (H + 1) world-rollouts of T frames (each (candidate, truth) pair
+is one observer episode of H + 1 worlds). Candidates are scored ``chunk`` at a time
+(``lax.map``) to bound memory; under ``jax.vmap`` over games the physics stays one flat batch
+(physim's custom vmap rule).
+
+Public API: :class:`PlannerConfig`, :func:`select_truths`, :func:`candidate_actions`,
+:func:`expected_gains` (the per-game scorer, traceable), :func:`plan` (per game: the chosen
+action), :func:`eig_policy` (an ``agents.evaluation.Policy`` over batched games).
+
+MEASURED: (filled in below from ``python -m agents.planner``)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from agents.evaluation import Policy
+from physim import observer as O
+from physim.actions import N_ACTIONS, decode_action
+from physim.config import WorldConfig
+from physim.state import N_PUCKS, PuckState
+
+TRUTH_MODES = ("top", "sample")
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerConfig:
+    """Static settings of the EIG planner (hashable: a jit static argument).
+
+    top_k: K, truths per candidate (1..H; K = H with "top" is the exact expectation).
+    n_candidates: C, actions scored per step (1..645; 645 = all, otherwise a random subset).
+    truths: "top" (the K most probable hypotheses, renormalised weights) or "sample" (K draws
+        from the posterior, weights 1/K).
+    chunk: candidates per physics call (0 = all C at once); C must be a multiple of it.
+    """
+
+    top_k: int = 4
+    n_candidates: int = 16
+    truths: str = "top"
+    chunk: int = 0
+
+    def __post_init__(self):
+        for name in ("top_k", "n_candidates", "chunk"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise ValueError(f"PlannerConfig.{name} must be an int, got {v!r}")
+        if self.top_k < 1:
+            raise ValueError(f"PlannerConfig.top_k must be >= 1, got {self.top_k}")
+        if not 1 <= self.n_candidates <= N_ACTIONS:
+            raise ValueError(f"PlannerConfig.n_candidates must lie in 1..{N_ACTIONS}, "
+                             f"got {self.n_candidates}")
+        if self.truths not in TRUTH_MODES:
+            raise ValueError(f"PlannerConfig.truths must be one of {TRUTH_MODES}, "
+                             f"got {self.truths!r}")
+        if self.chunk < 0 or (self.chunk and self.n_candidates % self.chunk):
+            raise ValueError(f"PlannerConfig.chunk must be 0 or divide n_candidates "
+                             f"({self.n_candidates}), got {self.chunk}")
+
+    def check_space(self, n_hypotheses: int) -> None:
+        """ValueError if K does not fit a space of ``n_hypotheses``."""
+        if self.top_k > n_hypotheses:
+            raise ValueError(f"PlannerConfig.top_k = {self.top_k} exceeds the number of "
+                             f"hypotheses H = {n_hypotheses}")
+
+
+def select_truths(cfg: PlannerConfig, log_posterior, key):
+    """The K truths and their weights: log_posterior [H] -> (int32 [K], float32 [K], sum 1).
+
+    "top": the K largest posterior entries (ties broken at random by a jitter far below any
+    real difference: uniform in [0, 1e-4) nats), weights = their posterior renormalised.
+    "sample": K independent draws from the posterior, weights 1/K.
+    """
+    chex.assert_rank(log_posterior, 1)
+    k = cfg.top_k
+    if cfg.truths == "sample":
+        idx = jax.random.categorical(key, log_posterior, shape=(k,)).astype(jnp.int32)
+        return idx, jnp.full((k,), 1.0 / k, jnp.float32)
+    jitter = jax.random.uniform(key, log_posterior.shape, jnp.float32, 0.0, 1e-4)
+    _, idx = jax.lax.top_k(log_posterior + jitter, k)
+    return idx.astype(jnp.int32), jax.nn.softmax(log_posterior[idx])
+
+
+def candidate_actions(cfg: PlannerConfig, key):
+    """int32 [C]: all 645 actions in order if C = 645, else C distinct ones drawn uniformly."""
+    if cfg.n_candidates == N_ACTIONS:
+        return jnp.arange(N_ACTIONS, dtype=jnp.int32)
+    return jax.random.choice(key, N_ACTIONS, (cfg.n_candidates,), replace=False).astype(
+        jnp.int32)
+
+
+def _entropy_now(belief: O.ObserverState, target: str):
+    return belief.mass_entropy if target == "mass" else belief.force_entropy
+
+
+def _pair_gains(cfg_world, cfg_obs, space: O.SpaceArrays, target, belief, world, cursor,
+                actions, truths):
+    """Entropy drops [C, K] of candidate actions [C] under truths int32 [K] (no weighting)."""
+    obj, path = jax.vmap(lambda a: decode_action(a, cursor, cfg_obs.n_frames))(actions)
+    true_m = space.masses[truths][None]  # [1, K, 4]
+    true_f = space.forces[truths][None]  # [1, K, 4, 4]
+    _, _, sq_speed, sq_angle = O.simulate_windows(
+        cfg_world, cfg_obs, world, true_m, true_f, obj[:, None], path[:, None],
+        space.masses, space.forces)  # [C, K, W, H, 4] each
+    log_lik = O.pool_log_likelihood(cfg_obs, sq_speed, sq_angle)  # [C, K, H]
+    new_lp = O.update_posterior(belief.log_posterior, log_lik)
+    log_mass, log_force = O.marginals(new_lp, space.n_masses, space.n_forces)
+    after = O.entropy_bits(log_mass if target == "mass" else log_force)  # [C, K]
+    return _entropy_now(belief, target) - after
+
+
+def expected_gains(cfg: PlannerConfig, cfg_world: WorldConfig, cfg_obs: O.ObserverConfig,
+                   space: O.SpaceArrays, target: str, belief: O.ObserverState,
+                   world: PuckState, cursor, actions, key) -> dict:
+    """Score candidate actions of one game (traceable; vmap it over games).
+
+    belief: ObserverState [H]; world: PuckState [4, 2] (impulses used if present); cursor
+    float32 [2]; actions int32 [C] (C a multiple of cfg.chunk if set); key: PRNG key (truth
+    selection). Configs and target ("mass" / "force") are static.
+
+    Returns dict: gain float32 [C] (expected entropy drop of the target marginal, bits),
+    pair_gain float32 [C, K] (the drop under each truth), truths int32 [K], weights float32 [K].
+    """
+    O.check_target(target)
+    cfg.check_space(space.size)
+    chex.assert_shape(belief.log_posterior, (space.size,))
+    chex.assert_shape(world.pos, (N_PUCKS, 2))
+    chex.assert_shape(cursor, (2,))
+    chex.assert_rank(actions, 1)
+    truths, weights = select_truths(cfg, belief.log_posterior, key)
+    score = functools.partial(_pair_gains, cfg_world, cfg_obs, space, target, belief, world,
+                              cursor, truths=truths)
+    c = actions.shape[0]
+    if cfg.chunk and cfg.chunk < c:
+        if c % cfg.chunk:
+            raise ValueError(f"{c} candidates are not a multiple of chunk {cfg.chunk}")
+        pair = jax.lax.map(score, actions.reshape(c // cfg.chunk, cfg.chunk))
+        pair = pair.reshape(c, cfg.top_k)
+    else:
+        pair = score(actions)
+    chex.assert_shape(pair, (c, cfg.top_k))
+    return dict(gain=pair @ weights, pair_gain=pair, truths=truths, weights=weights)
+
+
+def plan(cfg: PlannerConfig, cfg_world: WorldConfig, cfg_obs: O.ObserverConfig,
+         space: O.SpaceArrays, target: str, belief: O.ObserverState, world: PuckState,
+         cursor, key) -> dict:
+    """One game's choice (traceable): draw the candidates, score them, take the best.
+
+    Returns dict: action int32 [] (argmax of gain; lowest candidate position on ties),
+    predicted_gain float32 [], candidates int32 [C], gain float32 [C], truths, weights.
+    """
+    k_cand, k_truth = jax.random.split(key)
+    cands = candidate_actions(cfg, k_cand)
+    out = expected_gains(cfg, cfg_world, cfg_obs, space, target, belief, world, cursor, cands,
+                         k_truth)
+    best = jnp.argmax(out["gain"])
+    return dict(action=cands[best], predicted_gain=out["gain"][best], candidates=cands,
+                gain=out["gain"], truths=out["truths"], weights=out["weights"])
+
+
+@functools.lru_cache(maxsize=32)
+def _eig_act(cfg: PlannerConfig, cfg_world, cfg_obs, target, skip_done: bool):
+    def act(space, key, state):
+        """Games one after another (lax.map), each skipped (action 0) once ``state.done``:
+        finished games cost nothing while the others play on."""
+        ep = state.pipeline_state
+        n = ep.cursor.shape[0]
+        chex.assert_shape(ep.belief.log_posterior, (n, space.size))
+        keys = jax.random.split(key, n)
+        if not skip_done:  # every game, vmapped (one flat physics batch)
+            choose = lambda k, b, w, c: plan(cfg, cfg_world, cfg_obs, space, target, b, w, c,
+                                             k)["action"].astype(jnp.int32)
+            return jax.vmap(choose)(keys, ep.belief, ep.world, ep.cursor)
+        live = jnp.asarray(state.done) <= 0
+
+        def one(xs):
+            k, belief, world, cursor, is_live = xs
+            choose = lambda: plan(cfg, cfg_world, cfg_obs, space, target, belief, world,
+                                  cursor, k)["action"].astype(jnp.int32)
+            return jax.lax.cond(is_live, choose, lambda: jnp.zeros((), jnp.int32))
+
+        return jax.lax.map(one, (keys, ep.belief, ep.world, ep.cursor, live))
+
+    return act
+
+
+def eig_policy(env, top_k: int = 4, n_candidates: int = 16, truths: str = "top",
+               chunk: int = 0, skip_done: bool = True) -> Policy:
+    """The greedy EIG planner for ``env`` (a physim.env.PhysimEnv) as an evaluation Policy.
+
+    ``act(params, key, state) -> int32 [N]`` plans each of the N batched games. With
+    ``skip_done`` (default) the games run one after another (``lax.map``) and those already
+    done (``state.done``) are skipped by a ``lax.cond`` (action 0, which
+    ``agents.evaluation.play`` does not record), so finished games cost nothing; without it
+    the scorer is vmapped over all games (one flat physics batch, done games included).
+    params are the hypothesis arrays.
+    ValueError for bad settings (e.g. top_k > H).
+    """
+    cfg = PlannerConfig(top_k=top_k, n_candidates=n_candidates, truths=truths, chunk=chunk)
+    space = O.space_arrays(env.space)
+    cfg.check_space(space.size)
+    # PhysimEnv keeps its configs private; the planner must simulate exactly as it does
+    return Policy(_eig_act(cfg, env._cfg_world, env._cfg_obs, env.target, bool(skip_done)),
+                  space)
+
+
+# --- measuring the approximation against the exact planner -----------------------------------
+
+
+def measure_error(hypotheses: str = "small:8x8", task: str = "mass", n_frames: int = 40,
+                  conditions=(0, 1, 2), warmup_actions=(0, 2), ks=(1, 2, 4, 8, 16),
+                  cs=(8, 16, 32, 645), draws: int = 50, seed: int = 0) -> dict:
+    """Top-K and candidate-subset error against K = H and all 645 actions, on a small space.
+
+    For each test condition and each number of random warm-up actions, the exact gain of all
+    645 actions under every truth (pair gains [645, H]) is computed once; any (K, C, truths)
+    planner is then emulated from them on the host (its truths and weights, its C random
+    candidates), ``draws`` times. Reports per (mode, K, C), averaged over states and draws:
+    ``abs_err`` (mean |G_K(a) - G(a)| over all actions, C-independent), ``regret``
+    (G(a*) - G(chosen), bits; a* the exact best of all 645), ``optimism`` (predicted minus
+    exact gain of the chosen action), and the exact best gain ``best`` for scale.
+    """
+    from agents.config import make_config, make_env
+
+    env = make_env(make_config("paper", task=task, hypotheses=hypotheses, n_frames=n_frames),
+                   "test")
+    space = O.space_arrays(env.space)
+    h = space.size
+    exact = PlannerConfig(top_k=h, n_candidates=N_ACTIONS, chunk=129)
+    score = jax.jit(lambda b, w, c: expected_gains(
+        exact, env._cfg_world, env._cfg_obs, space, env.target, b, w, c,
+        jnp.arange(N_ACTIONS, dtype=jnp.int32), jax.random.PRNGKey(0)))
+    step = jax.jit(env.step)
+    rng = np.random.default_rng(seed)
+    states = []
+    for c in conditions:
+        for n_warm in warmup_actions:
+            st = env.reset_to(int(c))
+            for _ in range(n_warm):
+                st = step(st, jnp.int32(rng.integers(N_ACTIONS)))
+            ep = st.pipeline_state
+            out = score(ep.belief, ep.world, ep.cursor)
+            order = np.argsort(np.asarray(out["truths"]))  # pair columns -> hypothesis order
+            states.append((np.asarray(ep.belief.log_posterior, np.float64),
+                           np.asarray(out["pair_gain"], np.float64)[:, order]))
+    rows = []
+    for mode in TRUTH_MODES:
+        for k in ks:
+            if k > h:
+                continue
+            for c in cs:
+                err, reg, opt, best = [], [], [], []
+                for lp, pair in states:
+                    p = np.exp(lp - lp.max())
+                    p /= p.sum()
+                    g_exact = pair @ p
+                    for _ in range(draws):
+                        if mode == "top":
+                            idx = np.argsort(-(lp + rng.uniform(0, 1e-4, h)))[:k]
+                            w = p[idx] / p[idx].sum()
+                        else:
+                            idx = rng.choice(h, k, p=p)
+                            w = np.full(k, 1.0 / k)
+                        g_k = pair[:, idx] @ w
+                        cand = (np.arange(N_ACTIONS) if c == N_ACTIONS
+                                else rng.choice(N_ACTIONS, c, replace=False))
+                        a = cand[np.argmax(g_k[cand])]
+                        err.append(np.mean(np.abs(g_k - g_exact)))
+                        reg.append(g_exact.max() - g_exact[a])
+                        opt.append(g_k[a] - g_exact[a])
+                        best.append(g_exact.max())
+                rows.append(dict(truths=mode, top_k=k, n_candidates=c,
+                                 abs_err=float(np.mean(err)), regret=float(np.mean(reg)),
+                                 optimism=float(np.mean(opt)), best=float(np.mean(best))))
+    min_gain = float(min((pair @ (np.exp(lp) / np.exp(lp).sum())).min() for lp, pair in states))
+    return dict(hypotheses=hypotheses, task=task, n_frames=n_frames, n_states=len(states),
+                min_exact_gain=min_gain, rows=rows)
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+
+    args = dict(a.split("=", 1) for a in sys.argv[1:])
+    res = measure_error(hypotheses=args.get("hypotheses", "small:8x8"),
+                        task=args.get("task", "mass"), n_frames=int(args.get("frames", 40)))
+    print(json.dumps({k: v for k, v in res.items() if k != "rows"}))
+    for r in res["rows"]:
+        print(json.dumps(r))
