@@ -2,11 +2,15 @@
 
     python -m experiments.evaluate --run DIR --split {train,test} [--out OUT]
     python -m experiments.evaluate --model random --task T --seed S [--split test] --out OUT
+    python -m experiments.evaluate --model eig --task T --seed S [--top-k K] [--candidates C]
+        [--truths {top,sample}] [--split test] --out OUT
 
 The first plays the greedy policy of the trained run in DIR (its last checkpoint); the second
-plays uniformly random actions. Writes ``OUT/eval.jsonl`` (OUT defaults to DIR), one line per
-game: condition, actions, target_bits and mismatched_bits (lists, one entry per action),
-done_step, solved; then prints a one-line JSON summary. Usage errors exit with code 2.
+plays uniformly random actions; the third the greedy expected-information-gain planner
+(``agents.planner``: K truths per candidate, C candidate actions per step). Writes
+``OUT/eval.jsonl`` (OUT defaults to DIR), one line per game: condition, actions, target_bits
+and mismatched_bits (lists, one entry per action), done_step, solved; then prints a one-line
+JSON summary. Usage errors exit with code 2.
 """
 
 from __future__ import annotations
@@ -19,13 +23,13 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from agents import evaluation, training
+from agents import evaluation, planner, training
 from agents.config import TrainConfig, make_config, make_env
 from experiments import runs
 from physim.conditions import SPLITS
 from physim.observer import TARGETS
 
-EVAL_MODELS = ("random",)
+EVAL_MODELS = ("random", "eig")
 
 
 def load_policy(run_dir: Path):
@@ -70,9 +74,15 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, help="output directory (default: the run's)")
     ap.add_argument("--hypotheses", default="reference", help="with --model")
     ap.add_argument("--frames", type=int, default=40, help="with --model")
+    ap.add_argument("--top-k", type=int, default=planner.PlannerConfig.top_k,
+                    help="with --model eig: truths per candidate (K)")
+    ap.add_argument("--candidates", type=int, default=planner.PlannerConfig.n_candidates,
+                    help="with --model eig: candidate actions per step (C, 645 = all)")
+    ap.add_argument("--truths", choices=planner.TRUTH_MODES,
+                    default=planner.PlannerConfig.truths, help="with --model eig")
     args = ap.parse_args(argv)
     if (args.run is None) == (args.model is None):
-        ap.error("give exactly one of --run DIR or --model {random}")
+        ap.error("give exactly one of --run DIR or --model {random,eig}")
     if args.run is not None:
         if not (args.run / "config.json").exists():
             ap.error(f"--run: no run in {args.run} (config.json missing)")
@@ -92,7 +102,14 @@ def main(argv=None):
                               hypotheses=args.hypotheses, n_frames=args.frames)
         except ValueError as e:
             ap.error(str(e))
-        policy = evaluation.random_policy()
+        if args.model == "eig":
+            try:
+                policy = planner.eig_policy(make_env(cfg, args.split), top_k=args.top_k,
+                                            n_candidates=args.candidates, truths=args.truths)
+            except ValueError as e:
+                ap.error(str(e))
+        else:
+            policy = evaluation.random_policy()
         out, name = args.out, args.model
     rows = evaluate(cfg, policy, args.split, args.seed)
     runs.atomic_write_text(out / "eval.jsonl", runs.jsonl_text(rows))
