@@ -201,6 +201,14 @@ def observation_features(pos, vel):
 
 # --- physics: all windows of one action -----------------------------------------------------
 
+# The physics of many episodes runs in blocks of whole episodes of at most this many worlds
+# (at least one episode), one block after another: with the reference space, one episode
+# (1,025 worlds) per block. Results do not depend on it. Per world, a vmapped step over 16
+# episodes in one block was slower than one episode alone; per-episode blocks keep each
+# block's contacts few and alike (the hypotheses of an episode restart from the same state),
+# which the contact solver's branches and on_subset's single pass exploit.
+OBSERVER_BLOCK_WORLDS = 2048
+
 
 def _simulate_flat(cfg: WorldConfig, window: int, world: PuckState, true_masses, true_forces,
                    obj, path, hyp_masses, hyp_forces):
@@ -222,16 +230,18 @@ def _simulate_flat(cfg: WorldConfig, window: int, world: PuckState, true_masses,
     def spread(a):  # [E, ...] -> [E * G, ...]: every row of an episode gets the same value
         return jnp.broadcast_to(a[:, None], (e, g) + a.shape[1:]).reshape((e * g,) + a.shape[1:])
 
+    # blocks of whole episodes, about OBSERVER_BLOCK_WORLDS worlds each (see its comment)
+    blk = max(1, min(cfg.block_size, OBSERVER_BLOCK_WORLDS) // g) * g
+    cfg_run = dataclasses.replace(cfg, block_size=blk)
+
     def run_window(s_obs: PuckState, pw):  # pw [E, R, 2]
         r = pw.shape[1]
-        final, (pos, vel) = rollout_flat(cfg, jax.tree_util.tree_map(spread, s_obs), masses,
+        final, (pos, vel) = rollout_flat(cfg_run, jax.tree_util.tree_map(spread, s_obs), masses,
                                          forces, objs, spread(pw))
         pos = pos.reshape(r, e, g, N_PUCKS, 2)
         vel = vel.reshape(r, e, g, N_PUCKS, 2)
         s_next = jax.tree_util.tree_map(lambda a: a.reshape((e, g) + a.shape[1:])[:, 0], final)
-        m, phi = speed_direction(vel)  # [R, E, G, 4]
-        sq_speed = jnp.sum(jnp.square(m[:, :, 1:] - m[:, :, :1]), axis=0)  # [E, H, 4]
-        sq_angle = jnp.sum(jnp.square(wrap_angle(phi[:, :, 1:] - phi[:, :, :1])), axis=0)
+        sq_speed, sq_angle = _window_errors(vel)
         return s_next, (pos[:, :, 0], vel[:, :, 0], sq_speed, sq_angle)
 
     n_full, rest = divmod(n_frames, window)
@@ -248,6 +258,31 @@ def _simulate_flat(cfg: WorldConfig, window: int, world: PuckState, true_masses,
         sq_speed = jnp.concatenate([sq_speed, ss2[:, None]], 1)
         sq_angle = jnp.concatenate([sq_angle, sa2[:, None]], 1)
     return s, observation_features(pos, vel), sq_speed, sq_angle
+
+
+def _window_errors(vel):
+    """Per hypothesis and puck, the window's sums over frames of (m_sim - m_obs)^2 and
+    wrap(phi_sim - phi_obs)^2: vel [R, E, G, 4, 2] (row 0 of G observed) -> [E, H, 4] x 2.
+
+    The frames are summed one after another by an unrolled chain of adds, so that XLA fuses
+    features, differences and sums into one loop; ``jnp.sum`` over the leading axis ran as
+    separate, slow reduction kernels on CPU (a window of 16 episodes: 67 vs 111 ms, median,
+    loaded 2-core machine). The two differ by float rounding only (relative 3e-7).
+    """
+    m, phi = speed_direction(vel)  # [R, E, G, 4]
+    d_speed = jnp.square(m[:, :, 1:] - m[:, :, :1])
+    d_angle = jnp.square(wrap_angle(phi[:, :, 1:] - phi[:, :, :1]))
+    sq_speed = functools.reduce(jnp.add, [d_speed[r] for r in range(vel.shape[0])])
+    sq_angle = functools.reduce(jnp.add, [d_angle[r] for r in range(vel.shape[0])])
+    return sq_speed, sq_angle
+
+
+def _window_errors_reduce(vel):
+    """The same with jnp.sum over frames (reference for tests and benchmarks)."""
+    m, phi = speed_direction(vel)
+    sq_speed = jnp.sum(jnp.square(m[:, :, 1:] - m[:, :, :1]), axis=0)
+    sq_angle = jnp.sum(jnp.square(wrap_angle(phi[:, :, 1:] - phi[:, :, :1])), axis=0)
+    return sq_speed, sq_angle
 
 
 # trailing (non-episode) ranks of the inputs, in argument order (PuckState leaves in field order)

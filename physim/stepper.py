@@ -191,12 +191,14 @@ def rollout_flat(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor_pat
     """Traceable rollout on flat inputs: s [B, 4, 2], masses [B, 4], forces [B, 4, 4], obj [B],
     cursor_path [B, T, 2]. Returns (final PuckState [B, ...], trajectory [T, B, 4, 2] x 2).
 
-    The B worlds run in blocks of ``cfg.block_size`` (lax.map), the last block padded.
+    The B worlds run in blocks of at most ``cfg.block_size`` (lax.map), as few blocks as
+    that allows and all of one size (the last one padded by less than one world per block).
     """
     s = s.with_solver_state()
     args = (s, masses, forces, obj, cursor_path)
     n = obj.shape[0]
     blk = min(cfg.block_size, n)
+    blk = -(-n // -(-n // blk))  # balanced: 32,800 worlds in 32,768-blocks run as 2 x 16,400
     if blk == n:
         x, (pos, vel) = _rollout_block(cfg, *args)
         return from_soa(x), (pos, vel)

@@ -19,11 +19,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from physim.compaction import on_subset
+from physim.compaction import DENSE_MAX, on_subset
 from physim.config import WorldConfig
 from physim.contacts import Contact, solve_contact, walls
 from physim.forces import EPS
-from physim.state import N_WALLS
+from physim.state import N_PUCKS, N_WALLS
 
 _ROOT_STEPS = 6  # bisection / secant alternations; the secant lands within tolerance at once
 
@@ -219,4 +219,4 @@ def solve_toi(cfg: WorldConfig, c0x, c0y, c1x, c1y, vx, vy, inv_mass):
         return _events(cfg, c0x, c0y, c1x, c1y, vx, vy, im)
 
     return on_subset(near, fn, (c0x, c0y, c1x, c1y, vx, vy, inv_mass), (c1x, c1y, vx, vy),
-                     cap=max(8, c0x.shape[0] // 16))
+                     cap=max(8, c0x.shape[0] // 16), dense_max=N_PUCKS * DENSE_MAX)
