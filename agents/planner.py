@@ -26,28 +26,50 @@ What it approximates (PlannerConfig):
   game and step, from the key) out of the 645; C = 645 scores every action.
 * greedy one-step lookahead, as said; and the observer's likelihood is the spec's pseudo-
   likelihood (observations are deterministic given the truth), so G is not a Shannon mutual
-  information and is not provably >= 0; measured below, it is (never below -1e-6 bits).
+  information and is not provably >= 0; measured, it is (the exact G over 6 states x 645
+  actions below was >= 0.0034 bits; the tests check >= -1e-5 on a 4 x 4 space).
 
-Measured error (small spaces, where K = H and C = 645 is affordable; ``python -m agents.planner``
-reproduces it): see ``MEASURED`` at the end of this docstring.
+Measured error, against K = H and all 645 actions (``python -m agents.planner
+hypotheses=small:8x8 task=mass frames=40``, i.e. :func:`measure_error`: H = 64, 40-frame actions,
+resync 10, 3 test conditions x {0, 2} random warm-up actions = 6 states, 50 draws each of the
+truth tie-breaks / samples and candidate subsets; the exact best gain averages 1.375 bits).
+abs_err = mean over actions of |G_K - G|; regret = G(exact best of 645) - G(chosen); bits:
+
+    truths  K   C=8 regret  C=16 regret  C=32 regret  C=645 regret   abs_err
+    top     1   0.185       0.130        0.142        0.136          0.233
+    top     2   0.176       0.121        0.111        0.088          0.155
+    top     4   0.139       0.104        0.082        0.058          0.097
+    top     8   0.138       0.085        0.065        0.030          0.062
+    top     16  0.120       0.070        0.047        0.017          0.040
+    sample  4   0.144       0.102        0.088        0.071          0.120
+    sample  16  0.116       0.075        0.061        0.031          0.060
+
+At the default (top, K = 4, C = 16) the chosen action's exact gain is 0.104 bits (7.6%) below
+the best action's, and the planner over-predicts the chosen action's gain by 0.107 bits (a
+max over noisy estimates). "top" has the smaller abs_err at every K; in regret the two are
+within noise of each other (0.104 vs 0.102 at K = 4, C = 16). On the reference space (H = 1,024)
+K = 4 covers a far smaller share of a spread posterior (the first steps), so the truncation
+error there is larger than these small-space figures; K = H is unaffordable there to measure
+it. Cost decides the default: on the 2-core CPU the 20 test games of a task (reference space,
+40 frames) take about 6.5 min at K = 4, C = 16 (the machine shared, load 6-12).
 
 Cost. One call costs C * K * (H + 1) world-rollouts of T frames (each (candidate, truth) pair
 is one observer episode of H + 1 worlds). Candidates are scored ``chunk`` at a time
 (``lax.map``) to bound memory; under ``jax.vmap`` over games the physics stays one flat batch
-(physim's custom vmap rule).
+(physim's custom vmap rule). :func:`eig_policy` by default plans the batched games one after
+another and skips finished ones (``lax.cond``), so a game that is done costs nothing while the
+slowest one plays on (``skip_done=False``: vmapped over all games).
 
 Public API: :class:`PlannerConfig`, :func:`select_truths`, :func:`candidate_actions`,
 :func:`expected_gains` (the per-game scorer, traceable), :func:`plan` (per game: the chosen
-action), :func:`eig_policy` (an ``agents.evaluation.Policy`` over batched games).
-
-MEASURED: (filled in below from ``python -m agents.planner``)
+action), :func:`eig_policy` (an ``agents.evaluation.Policy`` over batched games),
+:func:`measure_error` (the table above).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 
 import chex
 import jax
