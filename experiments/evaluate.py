@@ -36,7 +36,7 @@ def load_policy(run_dir: Path):
     """(TrainConfig, greedy policy) of the run in ``run_dir`` (its latest checkpoint)."""
     cfg = TrainConfig.from_json((run_dir / "config.json").read_text())
     env = make_env(cfg, "train")
-    template = training.init_carry(cfg, env, jax.random.PRNGKey(cfg.seed))
+    template = training.carry_shapes(cfg, env)
     mngr = runs.checkpoint_manager(run_dir)
     carry = runs.restore_checkpoint(mngr, template)
     mngr.close()
