@@ -6,8 +6,13 @@ JSON (``DIR/config.json``). Two presets:
 * ``paper``: exactly the spec. One episode at a time (``n_envs = 1``), one online update per
   transition on that transition alone (no replay), Adam 1e-4, gamma 0.99, epsilon 0.5 x 0.95
   every 20 episodes (floor 0.01), hard target copy every 20 episodes.
-* ``fast``: ``n_envs`` parallel episodes, a replay buffer, several minibatch updates per
-  environment step and double Q-learning. Same schedules, counted in completed episodes.
+* ``fast``: 8 parallel episodes, a 20,000-transition replay buffer, 4 minibatch updates
+  (64 transitions) per environment step, double Q-learning and gamma = 0.5. Same schedules,
+  counted in completed episodes. Why gamma 0.5: an episode ends once 95% of the target
+  entropy is found, so the undiscounted return of *every* action is the entropy still left;
+  with gamma = 0.99 all Q-values converge to about the same number and only the 1% discount
+  per step rewards an informative action. With 0.5 the immediate information gain dominates
+  the value, which is what separates actions (see the README for the measurements).
 
 Epsilon and the target copy count *completed* episodes over all parallel episodes (with one
 episode at a time that is the spec's "every 20 games").
@@ -108,7 +113,7 @@ _PRESET_FIELDS = {
     "paper": dict(n_envs=1, replay_capacity=0, batch_size=1, updates_per_step=1,
                   double_q=False, chunk_episodes=20),
     "fast": dict(n_envs=8, replay_capacity=20000, batch_size=64, updates_per_step=4,
-                 double_q=True, chunk_episodes=40),
+                 double_q=True, gamma=0.5, chunk_episodes=40),
 }
 
 
