@@ -51,7 +51,10 @@ within noise of each other (0.104 vs 0.102 at K = 4, C = 16). On the reference s
 K = 4 covers a far smaller share of a spread posterior (the first steps), so the truncation
 error there is larger than these small-space figures; K = H is unaffordable there to measure
 it. Cost decides the default: on the 2-core CPU the 20 test games of a task (reference space,
-40 frames) take about 6.5 min at K = 4, C = 16 (the machine shared, load 6-12).
+40 frames, compile included) took 386 s and 186 s (mass, two runs, identical results) and 300 s
+(force) at K = 4, C = 16, the machine shared (load 5-12). Those games (seed 0): mass 3.75
+actions to 95% (random 10.0; Welch p = 1.4e-4), force 4.3 (random 9.15; p = 4.3e-5), every game
+solved, 4.90 / 4.91 target bits per game.
 
 Cost. One call costs C * K * (H + 1) world-rollouts of T frames (each (candidate, truth) pair
 is one observer episode of H + 1 worlds). Candidates are scored ``chunk`` at a time
