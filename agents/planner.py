@@ -265,7 +265,7 @@ def eig_policy(env, top_k: int = 4, n_candidates: int = 16, truths: str = "top",
     space = O.space_arrays(env.space)
     cfg.check_space(space.size)
     # PhysimEnv keeps its configs private; the planner must simulate exactly as it does
-    return Policy(_eig_act(cfg, env._cfg_world, env._cfg_obs, env.target, bool(skip_done)),
+    return Policy(_eig_act(cfg, env.cfg_world, env.cfg_obs, env.target, bool(skip_done)),
                   space)
 
 
@@ -293,7 +293,7 @@ def measure_error(hypotheses: str = "small:8x8", task: str = "mass", n_frames: i
     h = space.size
     exact = PlannerConfig(top_k=h, n_candidates=N_ACTIONS, chunk=129)
     score = jax.jit(lambda b, w, c: expected_gains(
-        exact, env._cfg_world, env._cfg_obs, space, env.target, b, w, c,
+        exact, env.cfg_world, env.cfg_obs, space, env.target, b, w, c,
         jnp.arange(N_ACTIONS, dtype=jnp.int32), jax.random.PRNGKey(0)))
     step = jax.jit(env.step)
     rng = np.random.default_rng(seed)

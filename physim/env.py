@@ -188,6 +188,14 @@ class PhysimEnv(Env):
         return self._target
 
     @property
+    def cfg_world(self) -> WorldConfig:
+        return self._cfg_world
+
+    @property
+    def cfg_obs(self) -> O.ObserverConfig:
+        return self._cfg_obs
+
+    @property
     def space(self) -> HypothesisSpace:
         return self._space
 

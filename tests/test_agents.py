@@ -82,12 +82,16 @@ def _transitions(n, key):
     """Transitions of random actions in the tiny environment."""
     cfg = make_config("paper", **TINY)
     env = make_env(cfg)
-    k1, k2 = jax.random.split(key)
-    s = jax.vmap(env.reset)(jax.random.split(k1, n))
-    a = exploration.random_actions(k2, (n,))
-    s2 = jax.vmap(env.step)(s, a)
-    return rb.Transitions(obs=s.obs, action=a, reward=s2.reward, next_obs=s2.obs,
-                          done=s2.done)
+
+    @jax.jit
+    def collect(key):
+        k1, k2 = jax.random.split(key)
+        s = jax.vmap(env.reset)(jax.random.split(k1, n))
+        a = exploration.random_actions(k2, (n,))
+        s2 = jax.vmap(env.step)(s, a)
+        return rb.Transitions(obs=s.obs, action=a, reward=s2.reward, next_obs=s2.obs,
+                              done=s2.done)
+    return collect(key)
 
 
 def test_loss_falls_on_a_fixed_batch():
@@ -135,24 +139,6 @@ def test_replay_is_circular():
     np.testing.assert_array_equal(buf.data.action, [12, 20, 21, 22, 11])
     s = rb.sample(buf, jax.random.PRNGKey(0), 1000)
     assert set(np.asarray(s.action).tolist()) == {11, 12, 20, 21, 22}
-
-
-def test_target_copy_every_k_episodes():
-    """Right after the episode that completes a multiple of target_every, target == online;
-    during the next episodes they differ (online keeps learning)."""
-    cfg = make_config("paper", model="mlp_target", target_every=2, **TINY)
-    env = make_env(cfg)
-    chunk = training.make_chunk_fn(cfg, env)
-    carry = training.init_carry(cfg, env, jax.random.PRNGKey(0))
-    same = lambda c: all(bool(jnp.array_equal(a, b)) for a, b in zip(
-        jax.tree.leaves(c.ts.params), jax.tree.leaves(c.ts.target_params)))
-    assert same(carry)
-    seen = []
-    for target in (1, 2, 3, 4):
-        carry, rec = chunk(carry, jnp.int32(target))
-        assert int(carry.n_completed) == target and int(rec.n) == 1
-        seen.append(same(carry))
-    assert seen == [False, True, False, True]
 
 
 def test_plain_mlp_bootstraps_from_online_params():

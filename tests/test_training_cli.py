@@ -6,14 +6,21 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import pytest
 
+from agents import training
+from agents.config import make_config, make_env
 from experiments import evaluate, train
 from experiments.runs import read_jsonl
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--model", "rqn", "--hypotheses", "small:4x4", "--frames", "10", "--chunk-episodes", "2",
-        "--no-progress"]
+        "--set", "target_every=2", "--no-progress"]
+# the same settings as TINY: in-process runs and the loop below share one compiled program
+TINY_CFG = make_config("paper", model="rqn", hypotheses="small:4x4", n_frames=10,
+                       chunk_episodes=2, target_every=2)
 FIELDS = {"episode", "target_bits", "mismatched_bits", "steps", "loss", "epsilon"}
 
 
@@ -26,6 +33,25 @@ def run4(tmp_path_factory):
     d = tmp_path_factory.mktemp("runs") / "a"
     _train(d, "--episodes", "5", "--seed", "3")
     return d
+
+
+def test_target_copy_every_k_episodes():
+    """Right after the episode that completes a multiple of target_every, target == online;
+    during the next episodes they differ (online keeps learning)."""
+    cfg = TINY_CFG
+    env = make_env(cfg)
+    chunk = training.make_chunk_fn(cfg, env)
+    carry = training.init_carry(cfg, env, jax.random.PRNGKey(0))
+    same = lambda c: all(bool(jnp.array_equal(a, b)) for a, b in zip(
+        jax.tree.leaves(c.ts.params), jax.tree.leaves(c.ts.target_params)))
+    assert same(carry)
+    seen = []
+    for target in (1, 2, 3, 4):
+        carry, rec = chunk(carry, jnp.int32(target))
+        assert int(carry.n_completed) == target and int(rec.n) == 1
+        seen.append(same(carry))
+    assert seen == [False, True, False, True]
+
 
 
 def test_train_writes_config_metrics_checkpoint(run4):
