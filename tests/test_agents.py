@@ -150,6 +150,7 @@ def test_plain_mlp_bootstraps_from_online_params():
     assert dqn.bootstrap_params(cfg_t, ts) is ts.target_params
 
 
+@pytest.mark.slow
 def test_chunk_records_and_counts():
     """A chunk of the parallel preset: records in completion order, steps and bits sane."""
     cfg = make_config("fast", n_envs=2, batch_size=4, replay_capacity=64, updates_per_step=2,

@@ -83,6 +83,7 @@ def test_resume_equals_uninterrupted(run4, tmp_path):
     assert (d / "metrics.jsonl").read_bytes() == (run4 / "metrics.jsonl").read_bytes()
 
 
+@pytest.mark.slow
 def test_seeds_train_in_one_program(run4, tmp_path):
     _train(tmp_path / "s", "--episodes", "5", "--seed", "2", "--seeds", "2")
     rows = {s: read_jsonl(tmp_path / "s" / f"seed_{s}" / "metrics.jsonl") for s in (2, 3)}
@@ -94,7 +95,7 @@ def test_seeds_train_in_one_program(run4, tmp_path):
     assert [r["condition"] for r in rows[2]] != [r["condition"] for r in rows[3]]
 
 
-def test_evaluate_run_and_random(run4, tmp_path):
+def test_evaluate_run(run4, tmp_path):
     assert evaluate.main(["--run", str(run4), "--split", "test", "--out", str(tmp_path / "e")]) == 0
     games = read_jsonl(tmp_path / "e" / "eval.jsonl")
     assert [g["condition"] for g in games] == list(range(20))
@@ -103,6 +104,10 @@ def test_evaluate_run_and_random(run4, tmp_path):
         assert 1 <= k <= 24 and len(g["actions"]) == len(g["target_bits"]) == k
         assert len(g["mismatched_bits"]) == k
         assert g["solved"] == (sum(g["target_bits"]) >= 0.95 * 2.0) or k == 24
+
+
+@pytest.mark.slow
+def test_evaluate_random_on_train_split(tmp_path):
     assert evaluate.main(["--model", "random", "--task", "mass", "--hypotheses", "small:4x4",
                           "--frames", "10", "--split", "train", "--out", str(tmp_path / "z")]) == 0
     assert len(read_jsonl(tmp_path / "z" / "eval.jsonl")) == 60
