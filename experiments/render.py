@@ -23,7 +23,13 @@ simulated time, so the default ``--fps 15`` is real time) and the last frame is 
 
 The file type comes from the extension: ``.mp4`` (H.264 through imageio-ffmpeg) or ``.gif``
 (Pillow, one palette for all frames). The file is written atomically (a temp file in the same
-directory, then renamed). Prints a one-line JSON summary. Usage errors (no run in DIR, --run
+directory, then renamed). Measured sizes (reference space, random actions, test condition 0,
+default settings, 640 x 288 pixels): mass, 4 actions: .gif 216 kB, .mp4 62 kB; force, 11
+actions: .gif 537 kB, .mp4 133 kB, .gif at ``--dpi 60`` (480 x 216) 382 kB. A gif costs about
+3.7 kB per drawn frame at dpi 80 and 2.6 kB at dpi 60, so a full 24-action game (265 frames)
+is about 1 MB as a gif at the default dpi, 0.7 MB at ``--dpi 60``, and 0.25 MB as an mp4.
+Time: one compile of the game (about 50 s on the 2-core CPU at the reference space), then
+about 0.1 s per action and 0.04-0.1 s per drawn frame. Prints a one-line JSON summary. Usage errors (no run in DIR, --run
 with --model, a condition out of range, an unknown extension, ...) exit with code 2 and one
 ``error:`` line before anything is compiled.
 
@@ -51,7 +57,9 @@ BASE_SIZE_IN = (8.0, 3.6)  # figure size in inches: 640 x 288 pixels at the defa
 PUCK_COLOURS = ("#1f77b4", "#2ca02c", "#9467bd", "#8c564b")
 ATTRACT, REPEL = "#1f5fbf", "#d62728"
 TRUE_COLOUR, BAR_COLOUR, CURSOR_COLOUR = "#ff7f0e", "#7f7f7f", "#000000"
-WALL_COLOUR = "#505050"
+WALL_COLOUR, ARENA_COLOUR = "#505050", "#f4f4f0"
+KEY_COLOURS = PUCK_COLOURS + (ATTRACT, REPEL, TRUE_COLOUR, BAR_COLOUR, CURSOR_COLOUR,
+                             WALL_COLOUR, ARENA_COLOUR)
 TRAIL_FRAMES = 12
 LEFT_SHARE = 0.6  # of the frame width: the arena panel
 
@@ -284,7 +292,8 @@ def _draw_arena(ax, game: Game, s: int, t: int) -> None:
     ax.add_patch(Rectangle((0, 0), game.width, game.height, facecolor=WALL_COLOUR,
                            edgecolor="none"))
     x0, x1, y0, y1 = game.interior
-    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor="#f4f4f0", edgecolor="none"))
+    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor=ARENA_COLOUR,
+                           edgecolor="none"))
     pos = game.pos[s, t]
     forces = game.true_forces
     for i in range(4):
@@ -428,8 +437,9 @@ def write_video(path: Path, frames: Iterable[np.ndarray], fps: float) -> int:
         images, palette = [], None
         for img in frames:
             im = Image.fromarray(img)
-            if palette is None:  # one palette, from the first frame (the legend has the colours)
-                palette = im.quantize(colors=64, method=Image.Quantize.MEDIANCUT)
+            if palette is None:  # one palette for all frames: the first one and the key colours
+                palette = Image.fromarray(_with_swatch(img)).quantize(
+                    colors=64, method=Image.Quantize.MEDIANCUT)
             images.append(im.quantize(palette=palette, dither=Image.Dither.NONE))
         count[0] = len(images)
         if images:
@@ -442,6 +452,18 @@ def write_video(path: Path, frames: Iterable[np.ndarray], fps: float) -> int:
 
     atomic_write(path, write)
     return count[0]
+
+
+def _with_swatch(img: np.ndarray) -> np.ndarray:
+    """``img`` above a strip of solid blocks of the key colours, so that a palette made from it
+    holds them even where the first frame shows them only as slivers (the true bar of a
+    uniform prior, an uncontrolled first frame)."""
+    h, w, _ = img.shape
+    rows = np.full((max(8, h // 4), w, 3), 255, np.uint8)
+    edges = np.linspace(0, w, len(KEY_COLOURS) + 1).astype(int)
+    for c, a, b in zip(KEY_COLOURS, edges[:-1], edges[1:]):
+        rows[:, a:b] = [int(c[i:i + 2], 16) for i in (1, 3, 5)]
+    return np.concatenate([img, rows], axis=0)
 
 
 def _umask() -> int:

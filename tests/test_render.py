@@ -88,6 +88,23 @@ def test_write_video_synthetic(tmp_path, ext):
         render.write_video(tmp_path / "g.avi", iter([]), fps=10)
 
 
+def _count_colour(img, hex_colour, tol=40):
+    rgb = np.array([int(hex_colour[i:i + 2], 16) for i in (1, 3, 5)])
+    return int((np.abs(img.astype(int) - rgb).sum(-1) < tol).sum())
+
+
+def test_gif_palette_keeps_the_colours_of_later_frames(tmp_path):
+    """The gif's one palette comes from the first frame, where the true bar is a sliver of a
+    uniform prior: the highlight colour must still survive to the last frame's tall bar."""
+    game = synthetic_game(m=32, f=32)
+    game.mass_marginal[-1] = np.eye(32)[2]
+    out = tmp_path / "g.gif"
+    render.write_video(out, render.render_frames(game, every=4, dpi=60), fps=10)
+    last = iio.imread(out, index=None)[-1]
+    drawn = render.draw_frame(game, game.n_actions, game.n_frames - 1, dpi=60)
+    assert _count_colour(last, render.TRUE_COLOUR) > 0.8 * _count_colour(drawn, render.TRUE_COLOUR)
+
+
 def _run(argv, capsys):
     assert render.main(argv) == 0
     return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
