@@ -17,6 +17,12 @@ Each step, for all E episodes at once (the environment is vmapped):
 Python only loops over chunks (progress bar, metrics, checkpoint). Everything the loop needs
 is one pytree, :class:`Carry`, so a checkpoint is the carry and resuming continues the same
 computation. ``jax.vmap`` of a chunk over stacked carries trains several seeds in one program.
+
+Data parallel (:mod:`agents.sharding`): given a :class:`agents.sharding.Layout` the chunk is
+jitted with the carry's shardings (E axis, or the seed axis, split over the devices) and the
+loop body pins them with ``with_sharding_constraint``; the learner's minibatch is split too
+(gradients averaged by XLA) while the replay buffer stays replicated. One device: the plain
+program, unchanged.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ from brax.envs.base import State
 from flax import struct
 
 from agents import dqn, exploration
+from agents.sharding import Layout
 from agents import replay as rb
 from agents.dqn import QTrainState
 
@@ -94,16 +101,17 @@ def _empty_records(cfg) -> Records:
                    n=jnp.zeros((), jnp.int32))
 
 
-def _learn(cfg, ts: QTrainState, buf, trans: rb.Transitions, key):
+def _learn(cfg, ts: QTrainState, buf, trans: rb.Transitions, key, layout: Layout = Layout()):
     """One step's learning; returns (ts, buf, loss float32 [], updated bool [])."""
     if not cfg.replay:
-        ts, loss = dqn.update(cfg, ts, trans)
+        ts, loss = dqn.update(cfg, ts, layout.constrain_batch(trans))
         return ts, buf, loss, jnp.bool_(True)
-    buf = rb.add(buf, trans)
+    # the step's transitions gathered onto every device: the buffer stays replicated
+    buf = rb.add(buf, layout.constrain_replicated(trans))
     ready = buf.size >= cfg.batch_size
 
     def one(ts, k):
-        batch = rb.sample(buf, k, cfg.batch_size)
+        batch = layout.constrain_batch(rb.sample(buf, k, cfg.batch_size))
         return dqn.update(cfg, ts, batch)
 
     def learn(ts):
@@ -122,7 +130,8 @@ def _select(mask, new, old):
     return jax.tree.map(pick, new, old)
 
 
-def env_step(cfg, env, carry: Carry, rec: Records, chunk_start) -> tuple[Carry, Records]:
+def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
+             layout: Layout = Layout()) -> tuple[Carry, Records]:
     """One environment step of all E episodes, with learning and bookkeeping."""
     key, k_act, k_learn, k_reset = jax.random.split(carry.key, 4)
     state = carry.env
@@ -132,7 +141,7 @@ def env_step(cfg, env, carry: Carry, rec: Records, chunk_start) -> tuple[Carry, 
     nxt = jax.vmap(env.step)(state, action)
     trans = rb.Transitions(obs=obs, action=action, reward=nxt.reward, next_obs=nxt.obs,
                            done=nxt.done)
-    ts, buf, loss, updated = _learn(cfg, carry.ts, carry.replay, trans, k_learn)
+    ts, buf, loss, updated = _learn(cfg, carry.ts, carry.replay, trans, k_learn, layout)
     loss_sum = carry.loss_sum + jnp.where(updated, loss, 0.0)
     loss_n = carry.loss_n + updated.astype(jnp.int32)
 
@@ -158,10 +167,10 @@ def env_step(cfg, env, carry: Carry, rec: Records, chunk_start) -> tuple[Carry, 
     carry = Carry(ts=ts, env=new_env, replay=buf, key=key, n_completed=n_completed,
                   n_steps=carry.n_steps + 1, loss_sum=jnp.where(done, 0.0, loss_sum),
                   loss_n=jnp.where(done, 0, loss_n))
-    return carry, rec
+    return layout.constrain_carry(carry), rec
 
 
-def run_chunk(cfg, env, carry: Carry, target) -> tuple[Carry, Records]:
+def run_chunk(cfg, env, carry: Carry, target, layout: Layout = Layout()) -> tuple[Carry, Records]:
     """Step until ``carry.n_completed >= target`` (int32 []); the chunk's records."""
     chex.assert_shape(carry.loss_sum, (cfg.n_envs,))
     start = carry.n_completed
@@ -170,21 +179,34 @@ def run_chunk(cfg, env, carry: Carry, target) -> tuple[Carry, Records]:
         return c[0].n_completed < target
 
     def body(c):
-        return env_step(cfg, env, c[0], c[1], start)
+        return env_step(cfg, env, c[0], c[1], start, layout)
 
     return jax.lax.while_loop(cond, body, (carry, _empty_records(cfg)))
 
 
-def make_chunk_fn(cfg, env, n_seeds: Optional[int] = None):
+def make_chunk_fn(cfg, env, n_seeds: Optional[int] = None, layout: Optional[Layout] = None):
     """jit(run_chunk) for this config and environment; ``n_seeds``: vmapped over stacked
-    carries (seed axis first) with one shared target. Cached: the seed and the episode count
-    do not enter the program, so runs that differ only in those share one compile."""
-    return _chunk_fn(dataclasses.replace(cfg, seed=0, episodes=1), env, n_seeds)
+    carries (seed axis first) with one shared target; ``layout``: the carry's device layout
+    (:func:`agents.sharding.training_layout`; default one device). Cached: the seed and the
+    episode count do not enter the program, so runs that differ only in those share one
+    compile."""
+    layout = Layout(vmapped=n_seeds is not None) if layout is None else layout
+    if layout.vmapped != (n_seeds is not None):
+        raise ValueError("layout.vmapped must match n_seeds")
+    return _chunk_fn(dataclasses.replace(cfg, seed=0, episodes=1), env, n_seeds, layout)
 
 
 @functools.lru_cache(maxsize=16)
-def _chunk_fn(cfg, env, n_seeds):
-    fn = lambda carry, target: run_chunk(cfg, env, carry, target)
+def _chunk_fn(cfg, env, n_seeds, layout):
+    fn = lambda carry, target: run_chunk(cfg, env, carry, target, layout)
     if n_seeds is not None:
         fn = jax.vmap(fn, in_axes=(0, None))
-    return jax.jit(fn)
+    if layout.mesh is None:
+        return jax.jit(fn)
+    shapes = carry_shapes(cfg, env)
+    if n_seeds is not None:
+        shapes = jax.tree.map(lambda s: jax.ShapeDtypeStruct((n_seeds,) + s.shape, s.dtype),
+                              shapes)
+    carry_sh = layout.carry_shardings(shapes)
+    rep = layout.replicated()  # records come back whole, on every device
+    return jax.jit(fn, in_shardings=(carry_sh, rep), out_shardings=(carry_sh, rep))

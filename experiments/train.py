@@ -10,6 +10,20 @@ compiled program (vmapped) and writes one run directory per seed, ``DIR/seed_<s>
 ``--resume`` continues each run from its last checkpoint (``--episodes`` may extend it) and
 ends with the same metrics as an uninterrupted run. Without ``--resume`` an existing run in
 DIR is an error (nothing is overwritten). Usage errors exit with code 2 and one line.
+
+Devices: the run uses all devices JAX sees, data-parallel (``agents.sharding``): the
+parallel-episode axis (``n_envs``), or with ``--seeds K`` the seed axis, is split over the
+largest number of devices that divides it (one device: the plain program; ``n_envs = 1``,
+the paper preset, runs on one unless ``--seeds`` splits). On a CPU, ``XLA_FLAGS=--xla_force_host_platform_
+device_count=N`` (set before Python starts) splits the host into N devices. The metrics equal
+a one-device run's to float tolerance. ``--devices N`` uses only the first N devices.
+
+Several hosts: ``--distributed`` calls ``jax.distributed.initialize`` first (before any other
+JAX call), with ``--coordinator HOST:PORT`` (else ``$JAX_COORDINATOR_ADDRESS``),
+``--num-processes`` and ``--process-id`` (left out: auto-detected on SLURM, Open MPI, Cloud
+TPU and similar clusters). Start the same command on every host with the same ``--out`` on
+a shared filesystem: every process takes part in the program and the checkpoints; process 0
+alone writes ``config.json`` and ``metrics.jsonl``.
 """
 
 from __future__ import annotations
@@ -29,7 +43,7 @@ from tqdm import tqdm
 
 from agents.config import PRESETS, TrainConfig, make_config, make_env
 from agents.networks import MODELS
-from agents import training
+from agents import sharding, training
 from experiments import runs
 from physim.observer import TARGETS
 
@@ -62,40 +76,59 @@ def _records(rec, k: Optional[int], first_episode: int, episodes: int, seed: int
     return rows
 
 
-def train(cfg: TrainConfig, dirs: list[Path], resume: bool = False, progress: bool = True):
+def train(cfg: TrainConfig, dirs: list[Path], resume: bool = False, progress: bool = True,
+          devices=None):
     """Train seeds cfg.seed .. cfg.seed + len(dirs) - 1 into ``dirs``; returns the carry
-    (stacked over seeds when there are several)."""
+    (stacked over seeds when there are several). ``devices``: the devices to split the run
+    over (default all, ``jax.devices()``; the rule is :mod:`agents.sharding`'s)."""
     n_seeds = len(dirs)
+    vmapped = n_seeds > 1
     cfgs = [dataclasses.replace(cfg, seed=cfg.seed + k) for k in range(n_seeds)]
     env = make_env(cfg, "train")
+    layout = sharding.training_layout(cfg.n_envs, n_seeds if vmapped else None, devices)
+    writer = jax.process_index() == 0  # several processes: one writes config and metrics
+    # one seed's carry restored straight into its sharded layout (the seeds layout: whole)
+    one_layout = dataclasses.replace(layout, vmapped=False)
+    if layout.axis == "seeds":
+        one_layout = sharding.Layout(layout.mesh if jax.process_count() > 1 else None)
     carries = []
     mngrs = [runs.checkpoint_manager(d) for d in dirs]
     for c, d, m in zip(cfgs, dirs, mngrs):
         d.mkdir(parents=True, exist_ok=True)
-        runs.atomic_write_text(d / "config.json", c.to_json())
-        restored = runs.restore_checkpoint(m, training.carry_shapes(c, env)) if resume else None
+        if writer:
+            runs.atomic_write_text(d / "config.json", c.to_json())
+        restored = None
+        if resume:
+            shapes = training.carry_shapes(c, env)
+            template = sharding.abstract(shapes, one_layout.carry_shardings(shapes))
+            restored = runs.restore_checkpoint(m, template)
         carry = training.init_carry(c, env, jax.random.PRNGKey(c.seed)) if restored is None \
             else restored
-        runs.truncate_jsonl(d / "metrics.jsonl", min(int(carry.n_completed), cfg.episodes))
+        if writer:
+            runs.truncate_jsonl(d / "metrics.jsonl",
+                                min(int(sharding.fetch(carry.n_completed)), cfg.episodes))
         carries.append(carry)
-    vmapped = n_seeds > 1
     carry = _stack(carries) if vmapped else carries[0]
-    chunk = training.make_chunk_fn(cfg, env, n_seeds if vmapped else None)
+    carry = sharding.put(carry, layout.carry_shardings(carry))
+    chunk = training.make_chunk_fn(cfg, env, n_seeds if vmapped else None, layout)
 
-    done = lambda: np.atleast_1d(np.asarray(carry.n_completed))
+    done = lambda: np.atleast_1d(sharding.fetch(carry.n_completed))
     start = int(done().min())
     bar = tqdm(total=cfg.episodes, initial=min(start, cfg.episodes), unit="ep",
-               disable=not progress, desc=f"{cfg.task}/{cfg.model}/{cfg.preset}")
+               disable=not progress or not writer, desc=f"{cfg.task}/{cfg.model}/{cfg.preset}")
+    if layout.mesh is not None and progress and writer:
+        tqdm.write(f"devices: {json.dumps(layout.describe())}")
     c_ep = cfg.chunk_episodes
     while int(done().min()) < cfg.episodes:
         before = done()
         target = int(min(((before // c_ep) + 1).min() * c_ep, cfg.episodes))
-        carry, rec = chunk(carry, jnp.int32(target))
+        carry, rec = chunk(carry, np.int32(target))  # numpy: a host value on every process
         after = done()
         tail = []
         for k, (c, d) in enumerate(zip(cfgs, dirs)):
             rows = _records(rec, k if vmapped else None, int(before[k]), cfg.episodes, c.seed)
-            runs.append_jsonl(d / "metrics.jsonl", rows)
+            if writer:
+                runs.append_jsonl(d / "metrics.jsonl", rows)
             tail += rows
         for k, (d, m) in enumerate(zip(dirs, mngrs)):
             one = jax.tree.map(lambda a: a[k], carry) if vmapped else carry
@@ -128,7 +161,22 @@ def parse_args(argv=None):
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override any TrainConfig field, e.g. --set gamma=0.9 (repeatable)")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--devices", type=int, default=None,
+                    help="use the first N devices (default: all)")
+    dist = ap.add_argument_group("several hosts (jax.distributed)")
+    dist.add_argument("--distributed", action="store_true",
+                      help="call jax.distributed.initialize before anything else")
+    dist.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                      help="process 0's address (default: $JAX_COORDINATOR_ADDRESS or the "
+                           "cluster's)")
+    dist.add_argument("--num-processes", type=int, default=None)
+    dist.add_argument("--process-id", type=int, default=None)
     args = ap.parse_args(argv)
+    if args.devices is not None and args.devices < 1:
+        ap.error("--devices must be >= 1")
+    if not args.distributed and (args.coordinator or args.num_processes is not None
+                                 or args.process_id is not None):
+        ap.error("--coordinator / --num-processes / --process-id need --distributed")
     if args.seeds < 1:
         ap.error("--seeds must be >= 1")
     if args.episodes is not None and args.episodes < 1:
@@ -177,10 +225,25 @@ def config_from_args(ap, args) -> tuple[TrainConfig, list[Path]]:
 
 def main(argv=None):
     ap, args = parse_args(argv)
+    if args.distributed:  # first: before any JAX computation
+        jax.distributed.initialize(coordinator_address=args.coordinator,
+                                   num_processes=args.num_processes,
+                                   process_id=args.process_id)
     cfg, dirs = config_from_args(ap, args)
+    devices = None
+    if args.devices is not None:
+        if args.devices > jax.device_count():
+            ap.error(f"--devices {args.devices}: only {jax.device_count()} available")
+        devices = jax.devices()[:args.devices]
     t0 = time.perf_counter()
-    train(cfg, dirs, resume=args.resume, progress=not args.no_progress)
+    carry = train(cfg, dirs, resume=args.resume, progress=not args.no_progress,
+                  devices=devices)
     wall = time.perf_counter() - t0
+    layout = sharding.training_layout(cfg.n_envs, len(dirs) if len(dirs) > 1 else None,
+                                      devices)
+    placed = dict(layout.describe(), env_obs=sharding.leaf_layout(carry.env.obs))
+    if jax.process_index() != 0:
+        return 0
     summary = []
     for d in dirs:
         rows = runs.read_jsonl(d / "metrics.jsonl")
@@ -189,7 +252,7 @@ def main(argv=None):
                             target_bits_last100=float(np.mean([r["target_bits"] for r in last])),
                             steps_last100=float(np.mean([r["steps"] for r in last]))))
     print(json.dumps(dict(task=cfg.task, model=cfg.model, preset=cfg.preset,
-                          wall_s=round(wall, 1), runs=summary)))
+                          wall_s=round(wall, 1), runs=summary, devices=placed)))
     return 0
 
 
