@@ -63,6 +63,14 @@ is one observer episode of H + 1 worlds). Candidates are scored ``chunk`` at a t
 another and skips finished ones (``lax.cond``), so a game that is done costs nothing while the
 slowest one plays on (``skip_done=False``: vmapped over all games).
 
+Devices. :func:`eig_policy` splits the candidate axis over the local devices
+(:func:`agents.sharding.planner_mesh`: the largest number d of devices that divides the
+candidates per physics call, ``chunk`` or C; d = 1: the plain program): the candidates are
+pinned with ``with_sharding_constraint`` and XLA's GSPMD partitions the physics and the
+scoring, so each device simulates C / d candidates' (K x (H + 1)) worlds; the argmax is a
+cross-device reduction. The gains equal the one-device ones to float tolerance.
+``expected_gains`` / ``plan`` take the same ``mesh`` (default None: unsharded).
+
 Public API: :class:`PlannerConfig`, :func:`select_truths`, :func:`candidate_actions`,
 :func:`expected_gains` (the per-game scorer, traceable), :func:`plan` (per game: the chosen
 action), :func:`eig_policy` (an ``agents.evaluation.Policy`` over batched games),
@@ -79,6 +87,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jax.sharding import NamedSharding, PartitionSpec as P
+
+from agents import sharding
 from agents.evaluation import Policy
 from physim import observer as O
 from physim.actions import N_ACTIONS, decode_action
@@ -158,8 +169,12 @@ def _entropy_now(belief: O.ObserverState, target: str):
 
 
 def _pair_gains(cfg_world, cfg_obs, space: O.SpaceArrays, target, belief, world, cursor,
-                actions, truths):
-    """Entropy drops [C, K] of candidate actions [C] under truths int32 [K] (no weighting)."""
+                actions, truths, mesh=None):
+    """Entropy drops [C, K] of candidate actions [C] under truths int32 [K] (no weighting);
+    ``mesh``: split the C candidates (and with them the physics) over its devices."""
+    if mesh is not None and actions.shape[0] % mesh.devices.size == 0:
+        actions = jax.lax.with_sharding_constraint(actions,
+                                                   NamedSharding(mesh, P(sharding.AXIS)))
     obj, path = jax.vmap(lambda a: decode_action(a, cursor, cfg_obs.n_frames))(actions)
     true_m = space.masses[truths][None]  # [1, K, 4]
     true_f = space.forces[truths][None]  # [1, K, 4, 4]
@@ -175,12 +190,14 @@ def _pair_gains(cfg_world, cfg_obs, space: O.SpaceArrays, target, belief, world,
 
 def expected_gains(cfg: PlannerConfig, cfg_world: WorldConfig, cfg_obs: O.ObserverConfig,
                    space: O.SpaceArrays, target: str, belief: O.ObserverState,
-                   world: PuckState, cursor, actions, key) -> dict:
+                   world: PuckState, cursor, actions, key, mesh=None) -> dict:
     """Score candidate actions of one game (traceable; vmap it over games).
 
     belief: ObserverState [H]; world: PuckState [4, 2] (impulses used if present); cursor
     float32 [2]; actions int32 [C] (C a multiple of cfg.chunk if set); key: PRNG key (truth
-    selection). Configs and target ("mass" / "force") are static.
+    selection). Configs and target ("mass" / "force") are static. mesh: a 1-D
+    ``physim.parallel.world_mesh`` to split the candidates of each physics call over (None:
+    one device; ignored where its size does not divide them).
 
     Returns dict: gain float32 [C] (expected entropy drop of the target marginal, bits),
     pair_gain float32 [C, K] (the drop under each truth), truths int32 [K], weights float32 [K].
@@ -193,7 +210,7 @@ def expected_gains(cfg: PlannerConfig, cfg_world: WorldConfig, cfg_obs: O.Observ
     chex.assert_rank(actions, 1)
     truths, weights = select_truths(cfg, belief.log_posterior, key)
     score = functools.partial(_pair_gains, cfg_world, cfg_obs, space, target, belief, world,
-                              cursor, truths=truths)
+                              cursor, truths=truths, mesh=mesh)
     c = actions.shape[0]
     if cfg.chunk and cfg.chunk < c:
         if c % cfg.chunk:
@@ -208,8 +225,9 @@ def expected_gains(cfg: PlannerConfig, cfg_world: WorldConfig, cfg_obs: O.Observ
 
 def plan(cfg: PlannerConfig, cfg_world: WorldConfig, cfg_obs: O.ObserverConfig,
          space: O.SpaceArrays, target: str, belief: O.ObserverState, world: PuckState,
-         cursor, key) -> dict:
-    """One game's choice (traceable): draw the candidates, score them, take the best.
+         cursor, key, mesh=None) -> dict:
+    """One game's choice (traceable): draw the candidates, score them, take the best
+    (``mesh``: as in :func:`expected_gains`).
 
     Returns dict: action int32 [] (argmax of gain; lowest candidate position on ties),
     predicted_gain float32 [], candidates int32 [C], gain float32 [C], truths, weights.
@@ -217,14 +235,14 @@ def plan(cfg: PlannerConfig, cfg_world: WorldConfig, cfg_obs: O.ObserverConfig,
     k_cand, k_truth = jax.random.split(key)
     cands = candidate_actions(cfg, k_cand)
     out = expected_gains(cfg, cfg_world, cfg_obs, space, target, belief, world, cursor, cands,
-                         k_truth)
+                         k_truth, mesh)
     best = jnp.argmax(out["gain"])
     return dict(action=cands[best], predicted_gain=out["gain"][best], candidates=cands,
                 gain=out["gain"], truths=out["truths"], weights=out["weights"])
 
 
 @functools.lru_cache(maxsize=32)
-def _eig_act(cfg: PlannerConfig, cfg_world, cfg_obs, target, skip_done: bool):
+def _eig_act(cfg: PlannerConfig, cfg_world, cfg_obs, target, skip_done: bool, mesh=None):
     def act(space, key, state):
         """Games one after another (lax.map), each skipped (action 0) once ``state.done``:
         finished games cost nothing while the others play on."""
@@ -234,14 +252,14 @@ def _eig_act(cfg: PlannerConfig, cfg_world, cfg_obs, target, skip_done: bool):
         keys = jax.random.split(key, n)
         if not skip_done:  # every game, vmapped (one flat physics batch)
             choose = lambda k, b, w, c: plan(cfg, cfg_world, cfg_obs, space, target, b, w, c,
-                                             k)["action"].astype(jnp.int32)
+                                             k, mesh)["action"].astype(jnp.int32)
             return jax.vmap(choose)(keys, ep.belief, ep.world, ep.cursor)
         live = jnp.asarray(state.done) <= 0
 
         def one(xs):
             k, belief, world, cursor, is_live = xs
             choose = lambda: plan(cfg, cfg_world, cfg_obs, space, target, belief, world,
-                                  cursor, k)["action"].astype(jnp.int32)
+                                  cursor, k, mesh)["action"].astype(jnp.int32)
             return jax.lax.cond(is_live, choose, lambda: jnp.zeros((), jnp.int32))
 
         return jax.lax.map(one, (keys, ep.belief, ep.world, ep.cursor, live))
@@ -250,7 +268,7 @@ def _eig_act(cfg: PlannerConfig, cfg_world, cfg_obs, target, skip_done: bool):
 
 
 def eig_policy(env, top_k: int = 4, n_candidates: int = 16, truths: str = "top",
-               chunk: int = 0, skip_done: bool = True) -> Policy:
+               chunk: int = 0, skip_done: bool = True, devices=None) -> Policy:
     """The greedy EIG planner for ``env`` (a physim.env.PhysimEnv) as an evaluation Policy.
 
     ``act(params, key, state) -> int32 [N]`` plans each of the N batched games. With
@@ -258,15 +276,18 @@ def eig_policy(env, top_k: int = 4, n_candidates: int = 16, truths: str = "top",
     done (``state.done``) are skipped by a ``lax.cond`` (action 0, which
     ``agents.evaluation.play`` does not record), so finished games cost nothing; without it
     the scorer is vmapped over all games (one flat physics batch, done games included).
-    params are the hypothesis arrays.
+    params are the hypothesis arrays. ``devices``: split each physics call's candidates
+    over them (default: all local devices; the rule is :func:`agents.sharding.planner_mesh`;
+    pass one device for the plain program).
     ValueError for bad settings (e.g. top_k > H).
     """
     cfg = PlannerConfig(top_k=top_k, n_candidates=n_candidates, truths=truths, chunk=chunk)
     space = O.space_arrays(env.space)
     cfg.check_space(space.size)
     # PhysimEnv keeps its configs private; the planner must simulate exactly as it does
-    return Policy(_eig_act(cfg, env.cfg_world, env.cfg_obs, env.target, bool(skip_done)),
-                  space)
+    mesh = sharding.planner_mesh(cfg.chunk or cfg.n_candidates, devices)
+    return Policy(_eig_act(cfg, env.cfg_world, env.cfg_obs, env.target, bool(skip_done),
+                           mesh), space)
 
 
 # --- measuring the approximation against the exact planner -----------------------------------
