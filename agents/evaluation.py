@@ -18,7 +18,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from agents import exploration
+from physim.actions import action_object
 from physim.env import MAX_ACTIONS
+from physim.state import N_PUCKS
 
 
 class Policy(NamedTuple):
@@ -54,7 +56,10 @@ def play(env, policy: Policy, key: jax.Array, conditions) -> dict:
 
     Returns numpy arrays: actions int32 [N, 24], target_bits / mismatched_bits float32 [N, 24]
     (per action; zero after the end), done_step int32 [N] (actions taken when the episode
-    ended), solved bool [N] (the target reward reached the threshold).
+    ended), solved bool [N] (the target reward reached the threshold), and nearest_start /
+    nearest_end float32 [N, 24]: the distance (m, centre to centre) from the controlled puck to
+    its nearest other puck in the true world at the start and at the end of each action (NaN
+    when the action controls no puck; the paper's "distance to the closest object").
     """
     conditions = np.asarray(conditions)
     if conditions.ndim != 1 or not np.issubdtype(conditions.dtype, np.integer):
@@ -74,40 +79,62 @@ def _play_fn(env, act):
         z_i = jnp.zeros((n, MAX_ACTIONS), jnp.int32)
         z_f = jnp.zeros((n, MAX_ACTIONS), jnp.float32)
         init = (state, key, jnp.zeros((), jnp.int32), jnp.zeros((n,), bool), z_i, z_f, z_f,
-                jnp.full((n,), MAX_ACTIONS, jnp.int32))
+                jnp.full((n,), MAX_ACTIONS, jnp.int32), z_f, z_f)
 
         def cond(c):
             return (c[2] < MAX_ACTIONS) & ~jnp.all(c[3])
 
         def body(c):
-            state, key, t, ended, acts, tgt, mis, done_step = c
+            state, key, t, ended, acts, tgt, mis, done_step, near0, near1 = c
             key, k = jax.random.split(key)
             a = act(params, k, state)
             nxt = jax.vmap(env.step)(state, a)
             live = ~ended
+            obj = action_object(a)
+            near0 = near0.at[:, t].set(nearest_distance(state.pipeline_state.world.pos, obj))
+            near1 = near1.at[:, t].set(nearest_distance(nxt.pipeline_state.world.pos, obj))
             acts = acts.at[:, t].set(jnp.where(live, a, 0))
             tgt = tgt.at[:, t].set(jnp.where(live, nxt.reward, 0.0))
             mis = mis.at[:, t].set(jnp.where(live, nxt.metrics["mismatched_bits"], 0.0))
             now = live & (nxt.done > 0)
             done_step = jnp.where(now, t + 1, done_step)
-            return nxt, key, t + 1, ended | now, acts, tgt, mis, done_step
+            return nxt, key, t + 1, ended | now, acts, tgt, mis, done_step, near0, near1
 
-        state, _, _, _, acts, tgt, mis, done_step = jax.lax.while_loop(cond, body, init)
+        out = jax.lax.while_loop(cond, body, init)
+        acts, tgt, mis, done_step, near0, near1 = out[4:]
         solved = jnp.sum(tgt, axis=1) >= jnp.float32(env.done_threshold)
         return dict(actions=acts, target_bits=tgt, mismatched_bits=mis, done_step=done_step,
-                    solved=solved)
+                    solved=solved, nearest_start=near0, nearest_end=near1)
 
     return run
 
 
+def nearest_distance(pos, obj):
+    """Distance from puck ``obj - 1`` to its nearest other puck (NaN where obj = 0).
+
+    pos float [N, 4, 2], obj int [N] in 0..4 -> float32 [N]."""
+    d = jnp.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)  # [N, 4, 4]
+    d = jnp.where(jnp.eye(N_PUCKS, dtype=bool), jnp.inf, d)
+    row = jnp.take_along_axis(d, jnp.clip(obj - 1, 0, N_PUCKS - 1)[:, None, None], axis=1)
+    return jnp.where(obj > 0, jnp.min(row[:, 0], axis=-1), jnp.nan).astype(jnp.float32)
+
+
+def _floats(xs) -> list:
+    """JSON-ready floats; NaN becomes None (JSON has no NaN)."""
+    return [None if np.isnan(x) else float(x) for x in xs]
+
+
 def game_records(games: dict, conditions) -> list[dict]:
-    """One JSON-ready dict per game: condition, actions, target_bits, mismatched_bits (lists up
-    to done_step), done_step, solved."""
+    """One JSON-ready dict per game: condition, actions, target_bits, mismatched_bits,
+    nearest_start, nearest_end (lists up to done_step; None for actions without a puck),
+    done_step, solved."""
     rows = []
     for i, c in enumerate(np.asarray(conditions)):
         k = int(games["done_step"][i])
         rows.append(dict(condition=int(c), actions=[int(a) for a in games["actions"][i, :k]],
-                         target_bits=[float(x) for x in games["target_bits"][i, :k]],
-                         mismatched_bits=[float(x) for x in games["mismatched_bits"][i, :k]],
+                         target_bits=_floats(games["target_bits"][i, :k]),
+                         mismatched_bits=_floats(games["mismatched_bits"][i, :k]),
+                         nearest_start=_floats(games["nearest_start"][i, :k]),
+                         nearest_end=_floats(games["nearest_end"][i, :k]),
                          done_step=k, solved=bool(games["solved"][i])))
     return rows

@@ -1,16 +1,19 @@
 """Evaluate a policy on every condition of a split: one game per condition.
 
-    python -m experiments.evaluate --run DIR --split {train,test} [--out OUT]
+    python -m experiments.evaluate --run DIR [DIR ...] --split {train,test} [--out OUT]
     python -m experiments.evaluate --model random --task T --seed S [--split test] --out OUT
     python -m experiments.evaluate --model eig --task T --seed S [--top-k K] [--candidates C]
         [--truths {top,sample}] [--split test] --out OUT
 
-The first plays the greedy policy of the trained run in DIR (its last checkpoint); the second
+The first plays the greedy policy of the trained run in DIR (its last checkpoint; several runs
+of one configuration, e.g. the seeds of ``train --seeds K``, share one compiled program); the second
 plays uniformly random actions; the third the greedy expected-information-gain planner
 (``agents.planner``: K truths per candidate, C candidate actions per step). Writes
-``OUT/eval.jsonl`` (OUT defaults to DIR), one line per game: condition, actions, target_bits
-and mismatched_bits (lists, one entry per action), done_step, solved; then prints a one-line
-JSON summary. Usage errors exit with code 2.
+``OUT/eval.jsonl`` (OUT defaults to DIR; only with a single run), one line per game:
+condition, actions, target_bits and mismatched_bits (lists, one entry per action),
+nearest_start and nearest_end (the distance from the controlled puck to its nearest other
+puck at the start and end of each action; null when no puck is controlled), done_step,
+solved; then prints a one-line JSON summary per run. Usage errors exit with code 2.
 """
 
 from __future__ import annotations
@@ -66,7 +69,7 @@ def summary(rows: list[dict]) -> dict:
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m experiments.evaluate",
                                  description="Play a trained (or random) policy on a split.")
-    ap.add_argument("--run", type=Path, help="a training run directory")
+    ap.add_argument("--run", type=Path, nargs="+", help="training run directories")
     ap.add_argument("--model", choices=EVAL_MODELS, help="a policy without a run")
     ap.add_argument("--task", choices=TARGETS, help="with --model")
     ap.add_argument("--split", choices=SPLITS, default="test")
@@ -84,14 +87,18 @@ def main(argv=None):
     if (args.run is None) == (args.model is None):
         ap.error("give exactly one of --run DIR or --model {random,eig}")
     if args.run is not None:
-        if not (args.run / "config.json").exists():
-            ap.error(f"--run: no run in {args.run} (config.json missing)")
-        try:
-            cfg, policy = load_policy(args.run)
-        except (FileNotFoundError, ValueError) as e:
-            ap.error(f"--run: {e}")
-        out = args.run if args.out is None else args.out
-        name = cfg.model
+        if args.out is not None and len(args.run) > 1:
+            ap.error("--out works with a single --run (each run's eval.jsonl goes into it)")
+        for d in args.run:
+            if not (d / "config.json").exists():
+                ap.error(f"--run: no run in {d} (config.json missing)")
+        jobs = []
+        for d in args.run:
+            try:
+                cfg, policy = load_policy(d)
+            except (FileNotFoundError, ValueError) as e:
+                ap.error(f"--run: {e}")
+            jobs.append((cfg, policy, d if args.out is None else args.out, cfg.model))
     else:
         if args.task is None:
             ap.error(f"--model {args.model} needs --task")
@@ -110,10 +117,11 @@ def main(argv=None):
                 ap.error(str(e))
         else:
             policy = evaluation.random_policy()
-        out, name = args.out, args.model
-    rows = evaluate(cfg, policy, args.split, args.seed)
-    runs.atomic_write_text(out / "eval.jsonl", runs.jsonl_text(rows))
-    print(json.dumps(dict(model=name, task=cfg.task, split=args.split, **summary(rows))))
+        jobs = [(cfg, policy, args.out, args.model)]
+    for cfg, policy, out, name in jobs:
+        rows = evaluate(cfg, policy, args.split, args.seed)
+        runs.atomic_write_text(out / "eval.jsonl", runs.jsonl_text(rows))
+        print(json.dumps(dict(model=name, task=cfg.task, split=args.split, **summary(rows))))
     return 0
 
 

@@ -167,3 +167,13 @@ def test_chunk_records_and_counts():
     assert np.all((steps == 24) | (bits >= 0.95 * 2.0 - 1e-6))
     assert int(carry.replay.size) == min(64, 2 * int(carry.n_steps))
     assert np.all(np.isnan(np.asarray(rec.target_bits[n:])))
+
+
+def test_nearest_distance_to_the_controlled_puck():
+    from agents.evaluation import nearest_distance
+
+    pos = jnp.array([[[0.0, 0.0], [3.0, 0.0], [0.0, 1.0], [5.0, 4.0]]] * 3)
+    d = np.asarray(nearest_distance(pos, jnp.array([1, 4, 0])))
+    # puck 1's nearest is puck 3 (1 m); puck 4's is puck 2 (sqrt(4 + 16)); no puck: NaN
+    np.testing.assert_allclose(d[:2], [1.0, np.sqrt(20.0)], rtol=1e-6)
+    assert np.isnan(d[2])
