@@ -13,7 +13,7 @@ $(VENV)/.installed: pyproject.toml
 
 .PHONY: run test bench
 run: $(VENV)/.installed
-	$(PY) -m experiments.demo --out runs/demo
+	$(PY) -m experiments.reproduce --quick --out runs/quick
 
 test: $(VENV)/.installed
 	$(PY) -m pytest $(PYTEST_ARGS)

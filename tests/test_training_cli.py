@@ -1,18 +1,21 @@
 """experiments.train / experiments.evaluate end to end, at tiny settings (4 x 4 hypotheses, 10
 frames per action, a handful of episodes). In-process calls share compiled programs."""
 
+import dataclasses
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
 from agents import training
 from agents.config import make_config, make_env
-from experiments import evaluate, train
+from experiments import evaluate, reproduce, train
 from experiments.runs import read_jsonl
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -103,6 +106,9 @@ def test_evaluate_run(run4, tmp_path):
         k = g["done_step"]
         assert 1 <= k <= 24 and len(g["actions"]) == len(g["target_bits"]) == k
         assert len(g["mismatched_bits"]) == k
+        for a, s, e in zip(g["actions"], g["nearest_start"], g["nearest_end"]):
+            assert (s is None) == (e is None) == (a % 5 == 0)
+            assert s is None or (0.0 < s < 7.3 and 0.0 < e < 7.3)  # inside the 6 x 4 arena
         assert g["solved"] == (sum(g["target_bits"]) >= 0.95 * 2.0) or k == 24
 
 
@@ -135,3 +141,44 @@ def test_existing_run_is_not_overwritten(run4):
         train.main(TINY + ["--out", str(run4), "--episodes", "5"])
     assert e.value.code == 2
     assert (run4 / "metrics.jsonl").read_bytes() == before
+
+
+FIGURES = ("fig3a", "fig3b", "fig3c", "fig3d", "fig4a", "fig4b", "fig4c")
+
+
+def test_reproduce_analysis_writes_figures_stats_report(run4, tmp_path):
+    """reproduce.analyse on real records (the tiny run and its test games in every slot: the
+    analysis does not care which policy played them) writes every figure, stats.json whose
+    numbers are the records' own, and a report that shows them beside the paper's."""
+    games = tmp_path / "g"
+    assert evaluate.main(["--run", str(run4), "--split", "test", "--out", str(games)]) == 0
+    out = tmp_path / "rep"
+    scale = reproduce.Scale(episodes=5, seeds=1, planner=False, hypotheses="small:4x4",
+                            n_frames=10)
+    for t in ("mass", "force"):
+        for m in ("mlp", "mlp_target", "rqn"):
+            d = reproduce.seed_dirs(out, t, m, 1)[0]
+            d.mkdir(parents=True)
+            shutil.copy(run4 / "metrics.jsonl", d)
+            shutil.copy(games / "eval.jsonl", d)
+        for p in ("random", "random_train"):
+            d = reproduce.baseline_dir(out, t, p, 0)
+            d.mkdir(parents=True)
+            shutil.copy(games / "eval.jsonl", d)
+    settings = dict(command="test", wall_s=1.0, machine="test", **dataclasses.asdict(scale))
+    reproduce.analyse(out, scale, settings)
+    report = (out / "report.md").read_text()
+    for name in FIGURES:
+        png = out / "figures" / f"{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size < 200_000
+        assert f"(figures/{name}.png)" in report
+    for paper in ("bounce-out", "cubic-in-out", "t(38) = 3.6", "t(18) = 2.4"):
+        assert paper in report
+    stats = json.loads((out / "stats.json").read_text())
+    rows = read_jsonl(games / "eval.jsonl")
+    tvm = stats["tasks"]["force"]["target_vs_mismatched"]["mlp"]
+    assert tvm["target"]["mean"] == pytest.approx(np.mean([sum(g["target_bits"]) for g in rows]))
+    n_control = sum(a % 5 != 0 for g in rows for a in g["actions"])
+    assert stats["tasks"]["mass"]["distance"]["rqn"]["n_control_actions"] == n_control
+    loss = [r["loss"] for r in read_jsonl(run4 / "metrics.jsonl")]
+    assert stats["tasks"]["mass"]["loss"]["rqn"]["last_mean"] == pytest.approx(loss[-1])

@@ -1,0 +1,191 @@
+"""``report.md``: each figure and statistic of a reproduction beside the paper's.
+
+:func:`render_report` turns the settings of a reproduction, its findings
+(:func:`experiments.findings.all_findings`) and the figure files into Markdown. Every verdict
+("holds" / "does not hold") follows a rule written next to it, at ALPHA = 0.05.
+"""
+
+from __future__ import annotations
+
+from experiments.figures import LABELS
+from experiments.findings import ALPHA, PAPER, PAPER_EASING
+
+
+def _ms(d: dict, unit: str = "") -> str:
+    return f"{d['mean']:.2f} +- {d['sd']:.2f}{unit}"
+
+
+def _t(w: dict) -> str:
+    return f"t = {w['t']:.2f}, p = {w['p']:.3g}"
+
+
+def _yes(ok: bool) -> str:
+    return "**holds**" if ok else "**does not hold**"
+
+
+def _spread(values) -> str:
+    if len(values) < 2:
+        return ""
+    return f" (seeds: {', '.join(f'{v:.2f}' for v in values)})"
+
+
+def _section_info(f: dict, tasks, policies) -> list[str]:
+    out = ["## Target vs mismatched information (test games)", "",
+           f"Paper (RQN): target {PAPER['target_vs_mismatched']['target']}, mismatched "
+           f"{PAPER['target_vs_mismatched']['mismatched']}, "
+           f"{PAPER['target_vs_mismatched']['test']} (most likely nats).", "",
+           "Rule: holds if target > mismatched with p < 0.05 (Welch, games of all seeds "
+           "pooled).", "",
+           "| task | policy | target bits | mismatched bits | Welch | verdict |",
+           "|---|---|---|---|---|---|"]
+    for task in tasks:
+        for p in policies:
+            d = f["tasks"][task]["target_vs_mismatched"].get(p)
+            if d is None:
+                continue
+            ok = d["welch"]["diff"] > 0 and d["welch"]["p"] < ALPHA
+            seeds = _spread([s["target"] for s in d["per_seed"]])
+            out.append(f"| {task} | {LABELS[p]} | {_ms(d['target'])}{seeds} | "
+                       f"{_ms(d['mismatched'])} | {_t(d['welch'])} | {_yes(ok)} |")
+    out += ["", "A game ends once 95% of the target entropy (5 bits) is found, so target bits "
+            "per game saturate near 4.75 for every policy that gets there; the mismatched "
+            "property is what is left to differ.", ""]
+    return out
+
+
+def _section_random(f: dict, tasks, policies) -> list[str]:
+    out = ["## Trained agents against random actions (test games)", "",
+           f"Paper: {PAPER['vs_random']}. Rule: holds if the policy needs fewer actions to "
+           "reach 95% of the target entropy than random, p < 0.05 (Welch, pooled). Bits after "
+           "3 actions and bits per game are shown too.", "",
+           "| task | policy | actions to 95% | random | Welch | bits after 3 | random | Welch "
+           "| bits per game | verdict |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for task in tasks:
+        for p in policies:
+            d = f["tasks"][task]["vs_random"].get(p)
+            if d is None:
+                continue
+            a, b = d["done_step"], d["target_bits_at_3"]
+            ok = a["welch"]["diff"] < 0 and a["welch"]["p"] < ALPHA
+            out.append(f"| {task} | {LABELS[p]} | {_ms(a['a'])}{_spread(a['a_per_seed'])} | "
+                       f"{_ms(a['b'])} | {_t(a['welch'])} | {_ms(b['a'])} | {_ms(b['b'])} | "
+                       f"{_t(b['welch'])} | {_ms(d['target_bits']['a'])} | {_yes(ok)} |")
+    out.append("")
+    return out
+
+
+def _section_loss(f: dict, tasks, models) -> list[str]:
+    out = ["## Training loss (Figure 3c)", "", f"Paper: {PAPER['loss']}. Rule: holds if the "
+           "RQN has the lowest mean and the lowest sd of the loss over the last 20% of "
+           "training among the models.", "",
+           "| task | model | loss, first 10% | loss, last 20% (mean) | loss, last 20% (sd) "
+           "| actions per game, last 20% |", "|---|---|---|---|---|---|"]
+    for task in tasks:
+        loss = f["tasks"][task]["loss"]
+        train = f["tasks"][task]["training"]
+        for m in models:
+            if m in loss:
+                out.append(f"| {task} | {LABELS[m]} | {loss[m]['first_mean']:.3f} | "
+                           f"{loss[m]['last_mean']:.3f} | {loss[m]['last_sd']:.3f} | "
+                           f"{train[m]['steps']:.2f} |")
+        if "rqn" in loss and len(loss) > 1:
+            ok = all(loss["rqn"]["last_mean"] <= loss[m]["last_mean"] and
+                     loss["rqn"]["last_sd"] <= loss[m]["last_sd"] for m in loss)
+            out.append(f"| {task} | verdict | | | | {_yes(ok)} |")
+    out.append("")
+    return out
+
+
+def _section_behaviour(f: dict, tasks, focus: str) -> list[str]:
+    out = ["## Behaviour of the trained agent (Figure 4, test games)", "",
+           f"Model: {LABELS[focus]}. Paper: most frequent easing bounce-out (mass) and "
+           "cubic-in-out (force); moving chosen more often than staying. Rule: holds if the "
+           "paper's easing is our most frequent one; moving holds if more than half of the "
+           "actions move the cursor.", "",
+           "| task | most frequent easings (count) | paper | verdict | moving fraction | "
+           "verdict |", "|---|---|---|---|---|---|"]
+    for task in tasks:
+        c = f["tasks"][task]["choices"].get(focus)
+        if c is None:
+            continue
+        top = ", ".join(f"{n} ({k})" for n, k in c["top_easings"][:3]) or "none"
+        ok = bool(c["top_easings"]) and c["top_easings"][0][0] == PAPER_EASING[task]
+        out.append(f"| {task} | {top} | {PAPER_EASING[task]} | {_yes(ok)} | "
+                   f"{c['moving_fraction']:.2f} | {_yes(c['moving_fraction'] > 0.5)} |")
+    out += ["", "### Distance from the controlled puck to its nearest other puck", "",
+            f"Paper: from {PAPER['distance']['start']} to {PAPER['distance']['end']} during "
+            f"each control action, {PAPER['distance']['test']}. Rule: holds if the distance at "
+            "the end is smaller, p < 0.05 (Welch; the paired test is shown too).", "",
+            "| task | policy | control actions | start (m) | end (m) | Welch | paired | "
+            "closer | verdict |", "|---|---|---|---|---|---|---|---|---|"]
+    rows = [(t, p, d) for t in tasks for p, d in f["tasks"][t]["distance"].items()]
+    if "distance_both_tasks" in f:
+        rows.append(("both", focus, f["distance_both_tasks"]))
+    for task, p, d in rows:
+        if "start" not in d:
+            out.append(f"| {task} | {LABELS[p]} | {d['n_control_actions']} | | | | | | |")
+            continue
+        ok = d["welch"]["diff"] > 0 and d["welch"]["p"] < ALPHA
+        out.append(f"| {task} | {LABELS[p]} | {d['n_control_actions']} | {_ms(d['start'])} | "
+                   f"{_ms(d['end'])} | {_t(d['welch'])} | t = {d['paired']['t']:.2f}, "
+                   f"p = {d['paired']['p']:.3g} | {d['closer_fraction']:.2f} | {_yes(ok)} |")
+    out.append("")
+    return out
+
+
+def _trained_lines(s: dict) -> list[str]:
+    """A warning where a run has fewer training episodes than the scale asks for."""
+    short = {k: n for k, n in s.get("episodes_trained", {}).items() if n < s["episodes"]}
+    if not short:
+        return []
+    return ["**Partial:** these runs have fewer training episodes than the "
+            f"{s['episodes']} asked for (episodes of the shortest seed): "
+            + ", ".join(f"`{k}` {n}" for k, n in sorted(short.items()))
+            + ". Their figures and statistics are those of the checkpoint reached.", ""]
+
+
+def render_report(settings: dict, f: dict, figures: dict[str, str]) -> str:
+    """Markdown of the whole report. ``settings``: the reproduction's settings and timings;
+    ``figures``: name -> relative path of each PNG."""
+    tasks = list(f["tasks"])
+    models = [m for m in ("mlp", "mlp_target", "rqn") if m in f["tasks"][tasks[0]]["loss"]]
+    policies = models + [p for p in ("eig", "random")
+                         if p in f["tasks"][tasks[0]]["target_vs_mismatched"]]
+    focus = f["focus"]
+    s = settings
+    out = ["# physim: the paper's results, reproduced", "",
+           f"Command: `{s['command']}`  ", f"Wall time: {s['wall_s']:.0f} s on {s['machine']}  ",
+           f"Preset `{s['preset']}`, {s['episodes']} training episodes per model and task, "
+           f"seeds {s['seeds']}, test split (20 games per seed), EIG planner K = "
+           f"{s['planner_top_k']}, {s['planner_candidates']} candidates.", "",
+           *_trained_lines(s),
+           "Information is in bits (the paper's numbers are most likely nats). Tests are "
+           "Welch's t-tests over the test games of all seeds pooled; where several seeds ran, "
+           "each seed's mean is listed too. Figures show the mean over seeds with the min-max "
+           "band (training) or the mean +- 1 sd over games (test).", "",
+           "## Figures", ""]
+    captions = dict(
+        fig3a="Figure 3a: mass task, target (solid) and mismatched (dashed) bits per training "
+              "game and actions per game, EWMA span 10; random = its mean on the training "
+              "conditions.",
+        fig3b="Figure 3b: the same for the force task.",
+        fig3c="Figure 3c: training loss of every model.",
+        fig3d="Figure 3d: cumulative target bits over the actions of the test games (dotted: "
+              "the 95% threshold that ends a game).",
+        fig4a="Figure 4a: directions chosen in the test games (stay = 0 in the paper).",
+        fig4b="Figure 4b: easing functions chosen, mass task.",
+        fig4c="Figure 4c: easing functions chosen, force task.")
+    for name, path in figures.items():
+        out += [f"![{name}]({path})", "", captions.get(name, name), ""]
+    out += _section_info(f, tasks, policies)
+    out += _section_random(f, tasks, [p for p in policies if p != "random"])
+    if "mass_vs_force" in f:
+        d = f["mass_vs_force"]
+        ok = d["welch"]["p"] >= ALPHA
+        out += ["## Mass- vs force-focused achieved information", "",
+                f"Paper: {PAPER['mass_vs_force']['test']}. Ours ({LABELS[focus]}): mass "
+                f"{_ms(d['mass'])} bits, force {_ms(d['force'])} bits, {_t(d['welch'])}: "
+                f"{_yes(ok)} (rule: no significant difference, p >= 0.05).", ""]
+    out += _section_loss(f, tasks, models)
+    out += _section_behaviour(f, tasks, focus)
+    return "\n".join(out) + "\n"

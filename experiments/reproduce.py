@@ -1,0 +1,305 @@
+"""Reproduce the paper: train, evaluate, and write its figures, statistics and a report.
+
+    python -m experiments.reproduce [--quick | --full] --out DIR [--jobs J]
+        [--episodes N] [--seeds K] [--preset {paper,fast}] [--no-planner]
+
+Trains the three models (MLP, MLP + target network, RQN) on both tasks (``experiments.train``,
+one process per model and task, J at a time, all seeds of one in one vmapped program), plays
+each greedy policy, random actions and the EIG planner (``agents.planner``) on the 20 test
+conditions, and writes into DIR:
+
+* ``runs/<task>_<model>/seed_<s>/``: the training runs (config, metrics.jsonl, checkpoint) and
+  their test games (``eval.jsonl``); ``baselines/<task>_{random,random_train,eig}/...``: the
+  baselines' games (random on the training conditions draws the Figure 3a/b baseline);
+* ``figures/fig3a.png`` .. ``fig4c.png`` (:mod:`experiments.figures`), ``stats.json`` (every
+  number of the report, :mod:`experiments.findings`), ``report.md`` (each figure and number
+  beside the paper's, :mod:`experiments.report`) and ``reproduce.json`` (settings, wall times).
+
+Runs that already finished are reused, interrupted ones resume, evaluations whose run changed
+are redone: rerunning the same command picks up where it stopped, and ``--full`` over a
+``--quick`` directory trains on from the quick runs' checkpoints. ``--quick`` (the default, the
+README's main job) is the whole pipeline at 60 episodes, one seed and a cheaper planner (K = 2,
+8 candidates); ``--full`` is the paper's scale (1,000 episodes) with 3 seeds and the planner's
+defaults (K = 4, 16 candidates). Both use the ``fast`` preset, the one that learns (the
+``paper`` preset does not beat random; see the README). Progress: a tqdm bar over the jobs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import contextlib
+import importlib
+import io
+import multiprocessing
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Optional
+
+from tqdm import tqdm
+
+from agents.config import PRESETS
+from agents.networks import MODELS
+from experiments import figures, findings, report, runs
+from physim.observer import TARGETS
+
+
+@dataclasses.dataclass(frozen=True)
+class Scale:
+    """How big a reproduction is."""
+
+    episodes: int
+    seeds: int
+    preset: str = "fast"
+    planner_top_k: int = 4
+    planner_candidates: int = 16
+    planner: bool = True
+    train: bool = True  # False: evaluate and report the checkpoints that exist, train nothing
+    # the environment (smaller only for smoke tests) and the training chunk (None: preset's)
+    hypotheses: str = "reference"
+    n_frames: int = 40
+    chunk_episodes: Optional[int] = None
+
+    def env_args(self) -> list[str]:
+        return ["--hypotheses", self.hypotheses, "--frames", str(self.n_frames)]
+
+
+SCALES = dict(quick=Scale(episodes=60, seeds=1, planner_top_k=2, planner_candidates=8),
+              full=Scale(episodes=1000, seeds=3))
+
+
+def run_dir(out: Path, task: str, model: str) -> Path:
+    return out / "runs" / f"{task}_{model}"
+
+
+def seed_dirs(out: Path, task: str, model: str, seeds: int) -> list[Path]:
+    return [run_dir(out, task, model) / f"seed_{s}" for s in range(seeds)]
+
+
+def baseline_dir(out: Path, task: str, policy: str, seed: Optional[int] = None) -> Path:
+    d = out / "baselines" / f"{task}_{policy}"
+    return d if seed is None else d / f"seed_{seed}"
+
+
+def _python(args: list[str]) -> None:
+    """``python -m args`` inside this (worker) process: the module's ``main``. Workers live for
+    the whole reproduction, so jax is imported once per worker, not once per step."""
+    module, argv = args[0], args[1:]
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):  # their one-line summaries
+            rc = importlib.import_module(module).main(argv)
+    except SystemExit as e:  # argparse usage errors
+        rc = e.code
+    if rc not in (0, None):
+        raise RuntimeError(f"python -m {' '.join(args)} failed ({rc})")
+
+
+def _n_rows(path: Path) -> int:
+    return len(runs.read_jsonl(path)) if path.exists() else 0
+
+
+def _stale(eval_file: Path, source: Path) -> bool:
+    return not eval_file.exists() or eval_file.stat().st_mtime < source.stat().st_mtime
+
+
+def train_job(out: Path, scale: Scale, task: str, model: str) -> dict:
+    """Train (or resume, or reuse) all seeds of one model on one task, then evaluate each seed
+    on the test split. Returns the job's timings."""
+    dirs = seed_dirs(out, task, model, scale.seeds)
+    t0 = time.perf_counter()
+    trained = False
+    if scale.train and any(_n_rows(d / "metrics.jsonl") < scale.episodes for d in dirs):
+        base = ["experiments.train", "--episodes", str(scale.episodes), "--seed", "0",
+                "--no-progress"]
+        # one seed: train writes DIR itself, so point it at seed_0; several: DIR/seed_<s>
+        target = dirs[0] if scale.seeds == 1 else run_dir(out, task, model)
+        base += ["--seeds", str(scale.seeds), "--out", str(target)]
+        if all((d / "config.json").exists() for d in dirs):
+            _python(base + ["--resume"])
+        else:
+            chunk = ([] if scale.chunk_episodes is None
+                     else ["--chunk-episodes", str(scale.chunk_episodes)])
+            _python(base + ["--task", task, "--model", model, "--preset", scale.preset,
+                            *scale.env_args(), *chunk])
+        trained = True
+    t1 = time.perf_counter()
+    missing = [d for d in dirs if not (d / "metrics.jsonl").exists()]
+    if missing:
+        raise RuntimeError(f"no training run in {', '.join(map(str, missing))} (--no-train)")
+    todo = [d for d in dirs if _stale(d / "eval.jsonl", d / "metrics.jsonl")]
+    if todo:
+        _python(["experiments.evaluate", "--split", "test", "--run", *map(str, todo)])
+    return dict(job=f"train {task} {model}", train_s=round(t1 - t0, 1) if trained else None,
+                eval_s=round(time.perf_counter() - t1, 1))
+
+
+def baseline_job(out: Path, scale: Scale, task: str, policy: str) -> dict:
+    """Random actions on the test split (one game set per seed) and on the training split
+    (seed 0), or the EIG planner on the test split (it is deterministic: one seed)."""
+    t0 = time.perf_counter()
+    common = ["experiments.evaluate", "--model", policy, "--task", task, *scale.env_args()]
+    if policy == "random":
+        for s in range(scale.seeds):
+            d = baseline_dir(out, task, "random", s)
+            if not (d / "eval.jsonl").exists():
+                _python(common + ["--seed", str(s), "--split", "test", "--out", str(d)])
+        d = baseline_dir(out, task, "random_train", 0)
+        if not (d / "eval.jsonl").exists():
+            _python(common + ["--seed", "0", "--split", "train", "--out", str(d)])
+    else:
+        d = baseline_dir(out, task, "eig", 0)
+        if not (d / "eval.jsonl").exists():
+            _python(common + ["--seed", "0", "--split", "test", "--top-k",
+                              str(scale.planner_top_k), "--candidates",
+                              str(scale.planner_candidates), "--out", str(d)])
+    return dict(job=f"{policy} {task}", eval_s=round(time.perf_counter() - t0, 1))
+
+
+def run_jobs(out: Path, scale: Scale, jobs: int, progress: bool = True) -> list[dict]:
+    """Every training and baseline job, longest first, in ``jobs`` worker processes (spawned:
+    jax must not be forked; one training process keeps about one core busy)."""
+    work = [(train_job, t, m) for m in ("rqn", "mlp", "mlp_target") for t in TARGETS]
+    work = [w for w in work if w[2] in MODELS]
+    if scale.planner:
+        work += [(baseline_job, t, "eig") for t in TARGETS]
+    work += [(baseline_job, t, "random") for t in TARGETS]
+    done = []
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(jobs, mp_context=ctx) as pool, tqdm(total=len(work), desc="reproduce",
+                                                 disable=not progress) as bar:
+        futures = {pool.submit(fn, out, scale, t, x): (t, x) for fn, t, x in work}
+        for fut in as_completed(futures):
+            r = fut.result()
+            done.append(r)
+            bar.set_postfix_str(r["job"])
+            bar.update()
+    return done
+
+
+def load_records(out: Path, scale: Scale) -> tuple[dict, dict]:
+    """(metrics[task][model] = per-seed metrics rows, games[task][policy] = per-seed test
+    games, with "random", "random_train" and "eig")."""
+    metrics, games = {}, {}
+    for t in TARGETS:
+        metrics[t], games[t] = {}, {}
+        for m in ("mlp", "mlp_target", "rqn"):
+            dirs = seed_dirs(out, t, m, scale.seeds)
+            metrics[t][m] = [runs.read_jsonl(d / "metrics.jsonl") for d in dirs]
+            games[t][m] = [runs.read_jsonl(d / "eval.jsonl") for d in dirs]
+        if scale.planner:
+            games[t]["eig"] = [runs.read_jsonl(baseline_dir(out, t, "eig", 0) / "eval.jsonl")]
+        games[t]["random"] = [runs.read_jsonl(baseline_dir(out, t, "random", s) / "eval.jsonl")
+                              for s in range(scale.seeds)]
+        games[t]["random_train"] = [
+            runs.read_jsonl(baseline_dir(out, t, "random_train", 0) / "eval.jsonl")]
+    return metrics, games
+
+
+def draw_figures(out: Path, metrics: dict, games: dict, threshold: float) -> dict[str, str]:
+    """All figures into ``out/figures``; name -> path relative to ``out``."""
+    fig = out / "figures"
+    paths = {}
+    for name, task in (("fig3a", "mass"), ("fig3b", "force")):
+        figures.training_curves(fig / f"{name}.png", task, metrics[task],
+                                games[task]["random_train"][0])
+        paths[name] = f"figures/{name}.png"
+    figures.loss_curves(fig / "fig3c.png", metrics)
+    paths["fig3c"] = "figures/fig3c.png"
+    test = {t: {p: [g for rows in games[t][p] for g in rows]
+                for p in ("mlp", "mlp_target", "rqn", "random", "eig") if p in games[t]}
+            for t in TARGETS}
+    figures.cumulative_reward(fig / "fig3d.png", test, threshold)
+    paths["fig3d"] = "figures/fig3d.png"
+    rqn_actions = {t: [a for g in test[t]["rqn"] for a in g["actions"]] for t in TARGETS}
+    figures.direction_histogram(fig / "fig4a.png", rqn_actions)
+    paths["fig4a"] = "figures/fig4a.png"
+    for name, task in (("fig4b", "mass"), ("fig4c", "force")):
+        figures.easing_histogram(fig / f"{name}.png", task, rqn_actions[task],
+                                 findings.PAPER_EASING[task])
+        paths[name] = f"figures/{name}.png"
+    return paths
+
+
+def analyse(out: Path, scale: Scale, settings: dict) -> dict:
+    """Figures, stats.json and report.md from the records in ``out``."""
+    from agents.config import make_config, make_env
+
+    metrics, games = load_records(out, scale)
+    cfg = make_config("paper", hypotheses=scale.hypotheses, n_frames=scale.n_frames)
+    threshold = make_env(cfg, "test").done_threshold
+    paths = draw_figures(out, metrics, games, threshold)
+    test_games = {t: {p: g for p, g in games[t].items() if p != "random_train"}
+                  for t in TARGETS}
+    f = findings.all_findings(metrics, test_games)
+    runs.atomic_write_text(out / "stats.json", json.dumps(f, indent=1))
+    runs.atomic_write_text(out / "report.md", report.render_report(settings, f, paths))
+    return f
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m experiments.reproduce",
+                                 description="Train, evaluate and report the paper's results.")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--quick", action="store_true", help="small scale (default), ~10 min")
+    mode.add_argument("--full", action="store_true", help="the paper's scale, 3 seeds")
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--jobs", type=int, default=2, help="processes at a time (one per core)")
+    ap.add_argument("--episodes", type=int, help="override the scale's training episodes")
+    ap.add_argument("--seeds", type=int, help="override the scale's number of seeds")
+    ap.add_argument("--preset", choices=PRESETS, help="override the training preset")
+    ap.add_argument("--no-planner", action="store_true", help="skip the EIG planner")
+    ap.add_argument("--no-train", action="store_true",
+                    help="train nothing: evaluate and report the checkpoints in --out as they "
+                         "are (e.g. while a --full run is still training)")
+    ap.add_argument("--hypotheses", help="hypothesis space (smoke tests: small:MxF)")
+    ap.add_argument("--frames", type=int, help="frames per action (smoke tests: fewer)")
+    ap.add_argument("--chunk-episodes", type=int, help="episodes per compiled chunk")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    name = "full" if args.full else "quick"
+    scale = SCALES[name]
+    over = {k: v for k, v in (("episodes", args.episodes), ("seeds", args.seeds),
+                              ("preset", args.preset), ("hypotheses", args.hypotheses),
+                              ("n_frames", args.frames),
+                              ("chunk_episodes", args.chunk_episodes)) if v is not None}
+    if args.no_planner:
+        over["planner"] = False
+    if args.no_train:
+        over["train"] = False
+    scale = dataclasses.replace(scale, **over)
+    if scale.episodes < 1 or scale.seeds < 1 or args.jobs < 1:
+        ap.error("--episodes, --seeds and --jobs must be >= 1")
+    if args.out.exists() and not args.out.is_dir():
+        ap.error(f"--out {args.out} exists and is not a directory")
+    try:  # a bad hypothesis space or frame count fails here, before any job starts
+        from agents.config import make_config
+        make_config(scale.preset, hypotheses=scale.hypotheses, n_frames=scale.n_frames)
+    except ValueError as e:
+        ap.error(str(e))
+    args.out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    jobs = run_jobs(args.out, scale, args.jobs, progress=not args.no_progress)
+    wall = time.perf_counter() - t0
+    settings = dict(command="python -m experiments.reproduce " + " ".join(
+                        sys.argv[1:] if argv is None else argv),
+                    mode=name, wall_s=wall, jobs=args.jobs,
+                    machine=f"{os.cpu_count()} CPU cores ({platform.machine()})",
+                    **dataclasses.asdict(scale), timings=sorted(jobs, key=lambda r: r["job"]))
+    settings["episodes_trained"] = {
+        f"{t}_{m}": min(_n_rows(d / "metrics.jsonl") for d in seed_dirs(args.out, t, m, scale.seeds))
+        for t in TARGETS for m in ("mlp", "mlp_target", "rqn")}
+    analyse(args.out, scale, settings)
+    settings["wall_s"] = round(time.perf_counter() - t0, 1)
+    runs.atomic_write_text(args.out / "reproduce.json", json.dumps(settings, indent=1))
+    print(json.dumps(dict(out=str(args.out), mode=name, wall_s=settings["wall_s"],
+                          report=str(args.out / "report.md"))))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
