@@ -125,6 +125,8 @@ def test_evaluate_random_on_train_split(tmp_path):
     ("experiments.train", ["--resume", "--out", "no/such/dir"]),
     ("experiments.evaluate", ["--run", "no/such/dir"]),
     ("experiments.evaluate", ["--model", "oracle", "--task", "mass", "--out", "x"]),
+    ("experiments.reproduce", ["--quick", "--full", "--out", "x"]),
+    ("experiments.reproduce", ["--out", "x", "--hypotheses", "small:2"]),
 ])
 def test_usage_errors_exit_2(module, args, tmp_path):
     p = subprocess.run([sys.executable, "-m", module, *args], cwd=tmp_path,
@@ -182,3 +184,29 @@ def test_reproduce_analysis_writes_figures_stats_report(run4, tmp_path):
     assert stats["tasks"]["mass"]["distance"]["rqn"]["n_control_actions"] == n_control
     loss = [r["loss"] for r in read_jsonl(run4 / "metrics.jsonl")]
     assert stats["tasks"]["mass"]["loss"]["rqn"]["last_mean"] == pytest.approx(loss[-1])
+
+
+@pytest.mark.slow
+def test_reproduce_end_to_end_tiny(tmp_path):
+    """The whole pipeline at tiny settings; a second run reuses everything (nothing retrained)."""
+    out = tmp_path / "r"
+    cmd = [sys.executable, "-m", "experiments.reproduce", "--out", str(out), "--episodes", "4",
+           "--hypotheses", "small:4x4", "--frames", "10", "--chunk-episodes", "2",
+           "--no-progress"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=3000)
+    assert p.returncode == 0, p.stderr[-3000:]
+    for t in ("mass", "force"):
+        for m in ("mlp", "mlp_target", "rqn"):
+            d = reproduce.seed_dirs(out, t, m, 1)[0]
+            assert len(read_jsonl(d / "metrics.jsonl")) == 4
+            assert len(read_jsonl(d / "eval.jsonl")) == 20
+        assert len(read_jsonl(reproduce.baseline_dir(out, t, "eig", 0) / "eval.jsonl")) == 20
+        assert len(read_jsonl(reproduce.baseline_dir(out, t, "random_train", 0)
+                              / "eval.jsonl")) == 60
+    assert all((out / "figures" / f"{n}.png").exists() for n in FIGURES)
+    metrics = (reproduce.seed_dirs(out, "mass", "rqn", 1)[0] / "metrics.jsonl").read_bytes()
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert (reproduce.seed_dirs(out, "mass", "rqn", 1)[0] / "metrics.jsonl").read_bytes() == metrics
+    timings = json.loads((out / "reproduce.json").read_text())["timings"]
+    assert all(r.get("train_s") is None for r in timings)
