@@ -71,9 +71,10 @@ def _band(ax, curves: np.ndarray, color, label=None, ls="-") -> None:
 
 
 def training_curves(path: Path, task: str, metrics: Mapping[str, Sequence[Sequence[dict]]],
-                    random_games: Sequence[dict], span: int = 10) -> None:
+                    random_games: Sequence[dict], random_split: str = "training",
+                    span: int = 10) -> None:
     """Figure 3a / 3b. ``metrics[model]`` = one metrics.jsonl row list per seed;
-    ``random_games`` = eval.jsonl rows of random play on the training conditions."""
+    ``random_games`` = eval.jsonl rows of random play on the ``random_split`` conditions."""
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for model, per_seed in metrics.items():
         c = COLORS[model]
@@ -85,9 +86,10 @@ def training_curves(path: Path, task: str, metrics: Mapping[str, Sequence[Sequen
         tgt = np.mean([sum(g["target_bits"]) for g in random_games])
         mis = np.mean([sum(g["mismatched_bits"]) for g in random_games])
         steps = np.mean([g["done_step"] for g in random_games])
-        top.axhline(tgt, color=COLORS["random"], lw=1.2, label="random target")
-        top.axhline(mis, color=COLORS["random"], lw=1.2, ls="--", label="random mismatched")
-        bottom.axhline(steps, color=COLORS["random"], lw=1.2, label="random")
+        lab = f"random ({random_split} games)"
+        top.axhline(tgt, color=COLORS["random"], lw=1.2, label=f"{lab} target")
+        top.axhline(mis, color=COLORS["random"], lw=1.2, ls="--", label=f"{lab} mismatched")
+        bottom.axhline(steps, color=COLORS["random"], lw=1.2, label=lab)
     top.set_ylabel("bits per game (EWMA)")
     top.set_title(f"{task} task: reward per training game")
     top.legend(fontsize=7, ncol=2)

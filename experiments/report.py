@@ -166,8 +166,8 @@ def render_report(settings: dict, f: dict, figures: dict[str, str]) -> str:
            "## Figures", ""]
     captions = dict(
         fig3a="Figure 3a: mass task, target (solid) and mismatched (dashed) bits per training "
-              "game and actions per game, EWMA span 10; random = its mean on the training "
-              "conditions.",
+              "game and actions per game, EWMA span 10; random = the mean of its games "
+              "(training conditions in --full, test conditions in --quick).",
         fig3b="Figure 3b: the same for the force task.",
         fig3c="Figure 3c: training loss of every model.",
         fig3d="Figure 3d: cumulative target bits over the actions of the test games (dotted: "

@@ -19,7 +19,8 @@ Runs that already finished are reused, interrupted ones resume, evaluations whos
 are redone: rerunning the same command picks up where it stopped, and ``--full`` over a
 ``--quick`` directory trains on from the quick runs' checkpoints. ``--quick`` (the default, the
 README's main job) is the whole pipeline at 60 episodes, one seed and a cheaper planner (K = 2,
-8 candidates); ``--full`` is the paper's scale (1,000 episodes) with 3 seeds and the planner's
+8 candidates), with random's test games standing in for its training-condition games in
+Figures 3a/b; ``--full`` is the paper's scale (1,000 episodes) with 3 seeds and the planner's
 defaults (K = 4, 16 candidates). Both use the ``fast`` preset, the one that learns (the
 ``paper`` preset does not beat random; see the README). Progress: a tqdm bar over the jobs.
 """
@@ -60,6 +61,9 @@ class Scale:
     planner_candidates: int = 16
     planner: bool = True
     train: bool = True  # False: evaluate and report the checkpoints that exist, train nothing
+    # random games on the 60 training conditions for the Figure 3a/b baseline (False: its
+    # test games stand in, one compiled program fewer)
+    random_train: bool = True
     # the environment (smaller only for smoke tests) and the training chunk (None: preset's)
     hypotheses: str = "reference"
     n_frames: int = 40
@@ -69,7 +73,8 @@ class Scale:
         return ["--hypotheses", self.hypotheses, "--frames", str(self.n_frames)]
 
 
-SCALES = dict(quick=Scale(episodes=60, seeds=1, planner_top_k=2, planner_candidates=8),
+SCALES = dict(quick=Scale(episodes=60, seeds=1, planner_top_k=2, planner_candidates=8,
+                          random_train=False),
               full=Scale(episodes=1000, seeds=3))
 
 
@@ -149,7 +154,7 @@ def baseline_job(out: Path, scale: Scale, task: str, policy: str) -> dict:
             if not (d / "eval.jsonl").exists():
                 _python(common + ["--seed", str(s), "--split", "test", "--out", str(d)])
         d = baseline_dir(out, task, "random_train", 0)
-        if not (d / "eval.jsonl").exists():
+        if scale.random_train and not (d / "eval.jsonl").exists():
             _python(common + ["--seed", "0", "--split", "train", "--out", str(d)])
     else:
         d = baseline_dir(out, task, "eig", 0)
@@ -195,8 +200,9 @@ def load_records(out: Path, scale: Scale) -> tuple[dict, dict]:
             games[t]["eig"] = [runs.read_jsonl(baseline_dir(out, t, "eig", 0) / "eval.jsonl")]
         games[t]["random"] = [runs.read_jsonl(baseline_dir(out, t, "random", s) / "eval.jsonl")
                               for s in range(scale.seeds)]
-        games[t]["random_train"] = [
-            runs.read_jsonl(baseline_dir(out, t, "random_train", 0) / "eval.jsonl")]
+        train_file = baseline_dir(out, t, "random_train", 0) / "eval.jsonl"
+        games[t]["random_train"] = ([runs.read_jsonl(train_file)] if train_file.exists()
+                                    else games[t]["random"])
     return metrics, games
 
 
@@ -205,8 +211,10 @@ def draw_figures(out: Path, metrics: dict, games: dict, threshold: float) -> dic
     fig = out / "figures"
     paths = {}
     for name, task in (("fig3a", "mass"), ("fig3b", "force")):
+        on_train = (baseline_dir(out, task, "random_train", 0) / "eval.jsonl").exists()
         figures.training_curves(fig / f"{name}.png", task, metrics[task],
-                                games[task]["random_train"][0])
+                                [g for rows in games[task]["random_train"] for g in rows],
+                                "training" if on_train else "test")
         paths[name] = f"figures/{name}.png"
     figures.loss_curves(fig / "fig3c.png", metrics)
     paths["fig3c"] = "figures/fig3c.png"

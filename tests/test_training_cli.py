@@ -201,8 +201,8 @@ def test_reproduce_end_to_end_tiny(tmp_path):
             assert len(read_jsonl(d / "metrics.jsonl")) == 4
             assert len(read_jsonl(d / "eval.jsonl")) == 20
         assert len(read_jsonl(reproduce.baseline_dir(out, t, "eig", 0) / "eval.jsonl")) == 20
-        assert len(read_jsonl(reproduce.baseline_dir(out, t, "random_train", 0)
-                              / "eval.jsonl")) == 60
+        assert len(read_jsonl(reproduce.baseline_dir(out, t, "random", 0) / "eval.jsonl")) == 20
+        assert not reproduce.baseline_dir(out, t, "random_train").exists()  # --quick: none
     assert all((out / "figures" / f"{n}.png").exists() for n in FIGURES)
     metrics = (reproduce.seed_dirs(out, "mass", "rqn", 1)[0] / "metrics.jsonl").read_bytes()
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
