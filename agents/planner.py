@@ -65,10 +65,9 @@ slowest one plays on (``skip_done=False``: vmapped over all games).
 
 Devices. :func:`eig_policy` splits the candidate axis over the local devices
 (:func:`agents.sharding.planner_mesh`: the largest number d of devices that divides the
-candidates per physics call, ``chunk`` or C; d = 1: the plain program): the candidates are
-pinned with ``with_sharding_constraint`` and XLA's GSPMD partitions the physics and the
-scoring, so each device simulates C / d candidates' (K x (H + 1)) worlds; the argmax is a
-cross-device reduction. The gains equal the one-device ones to float tolerance.
+candidates per physics call, ``chunk`` or C; d = 1: the plain program): each device scores
+C / d candidates, simulating their K x (H + 1) worlds (``shard_map``, the rest of the game
+state replicated); the argmax over the gathered gains is the one-device computation. The gains equal the one-device ones to float tolerance.
 ``expected_gains`` / ``plan`` take the same ``mesh`` (default None: unsharded).
 
 Public API: :class:`PlannerConfig`, :func:`select_truths`, :func:`candidate_actions`,
@@ -87,7 +86,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jax.sharding import NamedSharding, PartitionSpec as P
+from jax.sharding import PartitionSpec as P
 
 from agents import sharding
 from agents.evaluation import Policy
@@ -171,10 +170,16 @@ def _entropy_now(belief: O.ObserverState, target: str):
 def _pair_gains(cfg_world, cfg_obs, space: O.SpaceArrays, target, belief, world, cursor,
                 actions, truths, mesh=None):
     """Entropy drops [C, K] of candidate actions [C] under truths int32 [K] (no weighting);
-    ``mesh``: split the C candidates (and with them the physics) over its devices."""
+    ``mesh``: each of its devices scores C / d of the candidates (``shard_map``: the physics'
+    batch-wide predicates and compaction stay on the device)."""
     if mesh is not None and actions.shape[0] % mesh.devices.size == 0:
-        actions = jax.lax.with_sharding_constraint(actions,
-                                                   NamedSharding(mesh, P(sharding.AXIS)))
+        local = lambda sp, b, w, c, a, t: _pair_gains(cfg_world, cfg_obs, sp, target, b, w, c,
+                                                      a, t)
+        split, whole = P(sharding.AXIS), P()
+        return jax.shard_map(local, mesh=mesh, in_specs=(whole, whole, whole, whole, split,
+                                                          whole),
+                             out_specs=split, check_vma=False)(space, belief, world, cursor,
+                                                               actions, truths)
     obj, path = jax.vmap(lambda a: decode_action(a, cursor, cfg_obs.n_frames))(actions)
     true_m = space.masses[truths][None]  # [1, K, 4]
     true_f = space.forces[truths][None]  # [1, K, 4, 4]

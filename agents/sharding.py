@@ -1,12 +1,15 @@
 """Data-parallel training and planning over devices (and hosts) with ``jax.sharding``.
 
-One jitted program, partitioned by XLA's GSPMD: the inputs are placed with a
-``NamedSharding`` over the 1-D mesh of :func:`physim.parallel.world_mesh` (axis ``worlds``),
-``with_sharding_constraint`` pins the loop-carried state, and XLA inserts the collectives.
-The computation is the single-device one (same random numbers: keys are replicated and
-``jax_threefry_partitionable`` makes draws independent of the layout), so the metrics agree
-with a one-device run to float tolerance (reductions such as the loss mean and the gradient
-become cross-device sums, which may reassociate).
+One jitted program over the 1-D mesh of :func:`physim.parallel.world_mesh` (axis
+``worlds``): the inputs are placed with a ``NamedSharding``, ``with_sharding_constraint``
+pins the loop-carried state and XLA's GSPMD partitions the learner and the bookkeeping
+(inserting the collectives), while the physics runs per device under ``shard_map`` (its
+solver's batch-wide predicates and compaction must not become cross-device collectives;
+as in ``physim.parallel.rollout_sharded``). The computation is the single-device one (same
+random numbers: keys are replicated and ``jax_threefry_partitionable`` makes draws
+independent of the layout), so the metrics agree with a one-device run to float tolerance
+(reductions such as the loss mean and the gradient become cross-device sums, which may
+reassociate).
 
 What is sharded (:func:`training_layout`):
 
@@ -15,8 +18,8 @@ What is sharded (:func:`training_layout`):
   the parameters, optimizer state, replay buffer, key and counters are replicated. New
   transitions are all-gathered into the replicated buffer, sampling draws the same indices
   on every device, each device takes its slice of the batch.
-* ``seeds``: with ``--seeds K`` (vmapped runs), the seed axis of every carry leaf (the runs
-  are independent: no communication inside the loop).
+* ``seeds``: with ``--seeds K`` (vmapped runs), the seed axis of every carry leaf; each
+  device runs the whole loop for its seeds (``shard_map``: no communication inside).
 
 The rule. For an axis of size n on D devices, d = the largest divisor of n with d <= D
 devices are used (the first d of ``jax.devices()``); d = 1 is the plain single-device program
@@ -117,6 +120,26 @@ class Layout:
                                   value)
                for name, value in fields.items()}
         return carry.replace(**out)
+
+    def map_envs(self, fn):
+        """``jax.vmap(fn)`` over the E axis of every argument. In the envs layout each device
+        maps its own slice (``shard_map``): the physics' batch-wide predicates and
+        compaction stay on the device (left to GSPMD they become cross-device collectives
+        in every solver iteration)."""
+        f = jax.vmap(fn)
+        if self.axis != "envs":
+            return f
+        return jax.shard_map(f, mesh=self.mesh, in_specs=P(AXIS), out_specs=P(AXIS),
+                             check_vma=False)
+
+    def map_seeds(self, fn):
+        """``fn(carry, target)`` vmapped over stacked carries; in the seeds layout each
+        device runs its own seeds' loop (``shard_map``, no communication inside)."""
+        f = jax.vmap(fn, in_axes=(0, None))
+        if self.axis != "seeds":
+            return f
+        return jax.shard_map(f, mesh=self.mesh, in_specs=(P(AXIS), P()), out_specs=P(AXIS),
+                             check_vma=False)
 
     def constrain_carry(self, carry):
         """Inside the (unvmapped) loop body: pin the carry's layout (envs layout only; under

@@ -19,10 +19,11 @@ is one pytree, :class:`Carry`, so a checkpoint is the carry and resuming continu
 computation. ``jax.vmap`` of a chunk over stacked carries trains several seeds in one program.
 
 Data parallel (:mod:`agents.sharding`): given a :class:`agents.sharding.Layout` the chunk is
-jitted with the carry's shardings (E axis, or the seed axis, split over the devices) and the
-loop body pins them with ``with_sharding_constraint``; the learner's minibatch is split too
-(gradients averaged by XLA) while the replay buffer stays replicated. One device: the plain
-program, unchanged.
+jitted with the carry's shardings (E axis, or the seed axis, split over the devices). E axis:
+the loop body pins them with ``with_sharding_constraint``, ``env.step`` / ``env.reset`` run
+per device (``shard_map``), the learner's minibatch is split (gradients averaged by XLA)
+and the replay buffer stays replicated. Seed axis: each device runs its seeds' loop
+(``shard_map``). One device: the plain program, unchanged.
 """
 
 from __future__ import annotations
@@ -138,7 +139,7 @@ def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
     obs = state.obs                                                  # [E, D]
     eps = exploration.epsilon(cfg, carry.n_completed)
     action = exploration.epsilon_greedy(k_act, dqn.q_values(carry.ts, obs), eps)  # [E]
-    nxt = jax.vmap(env.step)(state, action)
+    nxt = layout.map_envs(env.step)(state, action)
     trans = rb.Transitions(obs=obs, action=action, reward=nxt.reward, next_obs=nxt.obs,
                            done=nxt.done)
     ts, buf, loss, updated = _learn(cfg, carry.ts, carry.replay, trans, k_learn, layout)
@@ -162,7 +163,7 @@ def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
     every = cfg.target_every
     ts = dqn.copy_target(ts, n_completed // every > carry.n_completed // every)
 
-    fresh = jax.vmap(env.reset)(jax.random.split(k_reset, cfg.n_envs))
+    fresh = layout.map_envs(env.reset)(jax.random.split(k_reset, cfg.n_envs))
     new_env = _select(done, fresh, nxt)
     carry = Carry(ts=ts, env=new_env, replay=buf, key=key, n_completed=n_completed,
                   n_steps=carry.n_steps + 1, loss_sum=jnp.where(done, 0.0, loss_sum),
@@ -200,7 +201,7 @@ def make_chunk_fn(cfg, env, n_seeds: Optional[int] = None, layout: Optional[Layo
 def _chunk_fn(cfg, env, n_seeds, layout):
     fn = lambda carry, target: run_chunk(cfg, env, carry, target, layout)
     if n_seeds is not None:
-        fn = jax.vmap(fn, in_axes=(0, None))
+        fn = layout.map_seeds(fn)
     if layout.mesh is None:
         return jax.jit(fn)
     shapes = carry_shapes(cfg, env)

@@ -41,7 +41,7 @@ def _child_env(tmp_path, n_devices=2):
     return env
 
 
-def _cli(args, env, timeout=600):
+def _cli(args, env, timeout=1500):  # a hang guard: ~60-90 s each here, far more when the machine thrashes
     p = subprocess.run([sys.executable, "-m", "experiments.train", *args], cwd=ROOT, env=env,
                        capture_output=True, text=True, timeout=timeout)
     assert p.returncode == 0, p.stderr[-3000:]
