@@ -67,7 +67,8 @@ Devices. :func:`eig_policy` splits the candidate axis over the local devices
 (:func:`agents.sharding.planner_mesh`: the largest number d of devices that divides the
 candidates per physics call, ``chunk`` or C; d = 1: the plain program): each device scores
 C / d candidates, simulating their K x (H + 1) worlds (``shard_map``, the rest of the game
-state replicated); the argmax over the gathered gains is the one-device computation. The gains equal the one-device ones to float tolerance.
+state replicated); the argmax over the gathered gains is the one-device computation. The
+gains equal the one-device ones to float tolerance (the tests play the same games).
 ``expected_gains`` / ``plan`` take the same ``mesh`` (default None: unsharded).
 
 Public API: :class:`PlannerConfig`, :func:`select_truths`, :func:`candidate_actions`,

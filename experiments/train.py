@@ -14,9 +14,11 @@ DIR is an error (nothing is overwritten). Usage errors exit with code 2 and one 
 Devices: the run uses all devices JAX sees, data-parallel (``agents.sharding``): the
 parallel-episode axis (``n_envs``), or with ``--seeds K`` the seed axis, is split over the
 largest number of devices that divides it (one device: the plain program; ``n_envs = 1``,
-the paper preset, runs on one unless ``--seeds`` splits). On a CPU, ``XLA_FLAGS=--xla_force_host_platform_
-device_count=N`` (set before Python starts) splits the host into N devices. The metrics equal
-a one-device run's to float tolerance. ``--devices N`` uses only the first N devices.
+the paper preset, runs on one unless ``--seeds`` splits). On a CPU,
+``XLA_FLAGS=--xla_force_host_platform_device_count=N`` (set before Python starts) splits the
+host into N devices. The metrics equal a one-device run's to float tolerance. ``--devices
+N`` uses only the first N devices. The summary line's ``devices`` says how the run was laid
+out (devices, sharded axis, where the environment state lives).
 
 Several hosts: ``--distributed`` calls ``jax.distributed.initialize`` first (before any other
 JAX call), with ``--coordinator HOST:PORT`` (else ``$JAX_COORDINATOR_ADDRESS``),

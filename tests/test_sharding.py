@@ -41,7 +41,8 @@ def _child_env(tmp_path, n_devices=2):
     return env
 
 
-def _cli(args, env, timeout=1500):  # a hang guard: ~60-90 s each here, far more when the machine thrashes
+def _cli(args, env, timeout=1500):
+    # timeout: a hang guard (a child takes 60-90 s here, once over 600 s on the loaded machine)
     p = subprocess.run([sys.executable, "-m", "experiments.train", *args], cwd=ROOT, env=env,
                        capture_output=True, text=True, timeout=timeout)
     assert p.returncode == 0, p.stderr[-3000:]
