@@ -200,10 +200,14 @@ def put(tree, shardings):
     return jax.tree.map(one, tree, shardings)
 
 
-def abstract(tree, shardings):
-    """ShapeDtypeStructs of ``tree`` carrying ``shardings`` (an orbax restore template)."""
+def abstract(tree, shardings=None):
+    """ShapeDtypeStructs of ``tree`` carrying ``shardings`` (None: all on the default device):
+    an orbax restore template. Every leaf names its sharding, so a checkpoint saved on other
+    devices (say two, restored on one) restores into it; without one, orbax refuses with
+    "Topology mismatch"."""
     if shardings is None:
-        return tree
+        one = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+        shardings = jax.tree.map(lambda _: one, tree)
     return jax.tree.map(lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s),
                         tree, shardings)
 

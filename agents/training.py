@@ -39,7 +39,7 @@ from brax.envs.base import State
 from flax import struct
 
 from agents import dqn, exploration
-from agents.sharding import Layout
+from agents.sharding import Layout, abstract
 from agents import replay as rb
 from agents.dqn import QTrainState
 
@@ -89,9 +89,10 @@ def init_carry(cfg, env, key: jax.Array) -> Carry:
 
 
 def carry_shapes(cfg, env) -> Carry:
-    """The Carry's structure with ShapeDtypeStruct leaves (a restore template; computes
-    nothing)."""
-    return jax.eval_shape(lambda k: init_carry(cfg, env, k), jax.random.PRNGKey(0))
+    """The Carry's structure with ShapeDtypeStruct leaves on the default device (a restore
+    template: a checkpoint saved on any devices, e.g. a two-device run's, restores into it;
+    computes nothing)."""
+    return abstract(jax.eval_shape(lambda k: init_carry(cfg, env, k), jax.random.PRNGKey(0)))
 
 
 def _empty_records(cfg) -> Records:

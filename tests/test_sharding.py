@@ -120,8 +120,8 @@ def test_cli_two_devices_shard_envs_and_match_one_device(tmp_path):
         return first, second
 
     join = _in_background(sharded_run)
-    assert train.main(FAST + ["--episodes", "4", "--devices", "1", "--out",
-                              str(tmp_path / "one")]) == 0
+    one = tmp_path / "one"
+    assert train.main(FAST + ["--episodes", "4", "--devices", "1", "--out", str(one)]) == 0
     first, second = join()
     for out in (first, second):
         placed = out["devices"]
@@ -130,9 +130,14 @@ def test_cli_two_devices_shard_envs_and_match_one_device(tmp_path):
         assert obs["type"] == "NamedSharding" and obs["n_devices"] == 2
         assert obs["spec"].endswith("('worlds',)")  # P('worlds'): the first axis split
         assert obs["shard_shape"] == [1] + obs["shape"][1:] and obs["shape"][0] == 2
-    _assert_same_metrics(two, tmp_path / "one", 4)
+    _assert_same_metrics(two, one, 4)
     # learning took place (the minibatch path ran, split over the devices)
     assert any(r["loss"] is not None for r in read_jsonl(two / "metrics.jsonl"))
+    # a checkpoint saved on two devices resumes on one (this process's compiled program)
+    for d in (two, one):
+        assert train.main(["--resume", "--episodes", "6", "--devices", "1", "--out", str(d),
+                           "--no-progress"]) == 0
+    _assert_same_metrics(two, one, 6)
 
 
 @pytest.mark.slow
