@@ -43,11 +43,16 @@ DIRECTION_NAMES = STRAIGHT_NAMES + tuple(
 
 def ewma(x, span: int = 10) -> np.ndarray:
     """Exponentially weighted moving average, pandas' ``ewm(span).mean()`` (adjust=True):
-    weights (1 - alpha)^i over the past, alpha = 2 / (span + 1), normalised. float [T]."""
-    x = np.asarray(x, float)
+    weights (1 - alpha)^i over the past, alpha = 2 / (span + 1), normalised over the values
+    present. None / NaN entries (the loss before the replay buffer holds a batch) are
+    skipped; NaN until the first value. float [T]."""
+    x = np.array([np.nan if v is None else v for v in x], float)
+    valid = ~np.isnan(x)
     a = 2.0 / (span + 1.0)
-    den = lfilter([1.0], [1.0, a - 1.0], np.ones_like(x))
-    return lfilter([1.0], [1.0, a - 1.0], x) / den
+    den = lfilter([1.0], [1.0, a - 1.0], valid.astype(float))
+    num = lfilter([1.0], [1.0, a - 1.0], np.where(valid, x, 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, num / den, np.nan)
 
 
 def _save(fig, path: Path) -> None:

@@ -92,10 +92,13 @@ def action_choices(per_seed_games: Sequence[Sequence[dict]]) -> dict:
 def loss_summary(per_seed_metrics: Sequence[Sequence[dict]], last: float = 0.2) -> dict:
     """Mean and standard deviation of the TD loss over the last ``last`` fraction of training
     (smaller = lower loss; sd = stability), per seed and their mean; and the mean loss of the
-    first 10% (how far it fell)."""
+    first 10% (how far it fell). Episodes without updates (loss null) are left out."""
     out = []
     for rows in per_seed_metrics:
-        loss = np.array([r["loss"] for r in rows])
+        # null before the replay buffer holds a batch
+        loss = np.array([r["loss"] for r in rows if r["loss"] is not None])
+        if loss.size == 0:
+            loss = np.array([np.nan])
         n = max(1, int(round(len(loss) * last)))
         first = loss[:max(1, len(loss) // 10)]
         out.append(dict(first_mean=float(first.mean()), last_mean=float(loss[-n:].mean()),

@@ -210,3 +210,16 @@ def test_reproduce_end_to_end_tiny(tmp_path):
     assert (reproduce.seed_dirs(out, "mass", "rqn", 1)[0] / "metrics.jsonl").read_bytes() == metrics
     timings = json.loads((out / "reproduce.json").read_text())["timings"]
     assert all(r.get("train_s") is None for r in timings)
+
+
+def test_ewma_matches_pandas_definition_and_skips_missing():
+    from experiments.figures import ewma
+
+    a = 2.0 / 3.0  # span 2
+    x = [1.0, 2.0, 3.0]
+    w = lambda n: [(1 - a) ** i for i in range(n)][::-1]  # noqa: E731
+    want = [np.dot(w(k + 1), x[:k + 1]) / sum(w(k + 1)) for k in range(3)]
+    np.testing.assert_allclose(ewma(x, 2), want)
+    got = ewma([None, None] + x, 2)  # the loss is null before the replay buffer fills
+    assert np.isnan(got[:2]).all()
+    np.testing.assert_allclose(got[2:], want)
