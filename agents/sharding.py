@@ -23,7 +23,8 @@ What is sharded (:func:`training_layout`):
 
 The rule. For an axis of size n on D devices, d = the largest divisor of n with d <= D
 devices are used (the first d of ``jax.devices()``); d = 1 is the plain single-device program
-(no mesh, nothing changes: ``n_envs = 1``, the paper preset, always runs this way). With
+(no mesh, nothing changes: ``n_envs = 1`` without ``--seeds``, the paper preset, always
+runs this way). With
 vmapped seeds the axis giving the larger d is sharded, seeds on a tie (no communication).
 Nothing is padded: padding would add episodes and change the run. With several processes
 (``jax.distributed``) every device must take part: if d < the global device count the state
