@@ -1,7 +1,8 @@
 """Train a Q-learning agent on the active-inference task (SPEC section 5).
 
     python -m experiments.train --task {mass,force} --model {mlp,mlp_target,rqn} \\
-        --episodes N --seed S --preset {paper,fast} --out DIR [--seeds K] [--resume]
+        --episodes N --seed S --preset {paper,fast} --out DIR [--seeds K] [--resume] \
+        [--devices N] [--distributed [--coordinator HOST:PORT --num-processes P --process-id I]]
 
 Writes ``DIR/config.json``, ``DIR/metrics.jsonl`` (one line per training episode: episode,
 target_bits, mismatched_bits, steps, loss, epsilon, condition, seed) and ``DIR/checkpoint/``
