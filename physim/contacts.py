@@ -198,35 +198,41 @@ def _groups(contacts):
 def solve_velocity(cfg: WorldConfig, contacts, vx, vy, inv_mass, iterations: int):
     """Sequential impulses over all contacts (b2ContactSolver::SolveVelocityConstraints).
 
-    Returns (vx, vy, contacts with accumulated impulses).
+    Returns (vx, vy, contacts with accumulated impulses). The iterations run in a
+    ``lax.fori_loop`` (one copy of the sweep in the compiled program, not ``iterations``).
     """
-    vx, vy = list(vx), list(vy)
     contacts = list(contacts)
     groups = _groups(contacts)
-    for _ in range(iterations):
+
+    def sweep(_, carry):
+        vx, vy, imps = list(carry[0]), list(carry[1]), list(carry[2])
         for group in groups:
             ids = sorted({b for n in group for b in _bodies(contacts[n])})
 
             def run(ops, group=group, ids=ids):
-                bx, by, imps = ops
+                bx, by, gimps = ops
                 lx, ly = [None] * N_PUCKS, [None] * N_PUCKS
                 for k, b in enumerate(ids):
                     lx[b], ly[b] = bx[k], by[k]
                 out = []
-                for n, (ni, ti) in zip(group, imps):
+                for n, (ni, ti) in zip(group, gimps):
                     c2 = solve_contact(cfg, contacts[n]._replace(ni=ni, ti=ti), lx, ly, inv_mass)
                     out.append((c2.ni, c2.ti))
                 return [lx[b] for b in ids], [ly[b] for b in ids], out
 
             active = functools.reduce(jnp.logical_or, [contacts[n].active for n in group])
-            bx, by, imps = when_any(active, run, ([vx[b] for b in ids], [vy[b] for b in ids],
-                                                  [(contacts[n].ni, contacts[n].ti)
-                                                   for n in group]))
+            bx, by, gimps = when_any(active, run, ([vx[b] for b in ids], [vy[b] for b in ids],
+                                                   [imps[n] for n in group]))
             for k, b in enumerate(ids):
                 vx[b], vy[b] = bx[k], by[k]
-            for n, (ni, ti) in zip(group, imps):
-                contacts[n] = contacts[n]._replace(ni=ni, ti=ti)
-    return tuple(vx), tuple(vy), contacts
+            for n, imp in zip(group, gimps):
+                imps[n] = tuple(imp)
+        return tuple(vx), tuple(vy), tuple(imps)
+
+    init = (tuple(vx), tuple(vy), tuple((c.ni, c.ti) for c in contacts))
+    vx, vy, imps = jax.lax.fori_loop(0, iterations, sweep, init)
+    contacts = [c._replace(ni=ni, ti=ti) for c, (ni, ti) in zip(contacts, imps)]
+    return vx, vy, contacts
 
 
 def islands(pair_touch):
@@ -291,12 +297,12 @@ def solve_position(cfg: WorldConfig, px, py, inv_mass, pair_touch, wall_touch, i
     """Box2D's position solver (SolvePositionConstraints), per island with its early exit.
 
     Every island iterates until the smallest separation it saw in an iteration is
-    >= -3 linear_slop, at most ``iterations`` times. Returns (px, py).
+    >= -3 linear_slop, at most ``iterations`` times (a ``lax.fori_loop``). Returns (px, py).
     """
     lab = islands(pair_touch)
-    px, py = list(px), list(py)
-    done = [jnp.zeros(px[0].shape, bool) for _ in range(N_PUCKS)]
-    for _ in range(iterations):
+
+    def sweep(_, carry):
+        px, py, done = (list(a) for a in carry)
         min_sep = [jnp.zeros_like(px[0]) for _ in range(N_PUCKS)]
         for c, (i, j) in enumerate(PAIRS):
             act = pair_touch[c] & ~done[j]
@@ -322,4 +328,8 @@ def solve_position(cfg: WorldConfig, px, py, inv_mass, pair_touch, wall_touch, i
             px[k], py[k], min_sep[k] = when_any(functools.reduce(jnp.logical_or, acts), fix,
                                                 (px[k], py[k], min_sep[k]))
         done = island_done(cfg, done, min_sep, lab)
-    return tuple(px), tuple(py)
+        return tuple(px), tuple(py), tuple(done)
+
+    done = tuple(jnp.zeros_like(px[0], dtype=bool) for _ in range(N_PUCKS))
+    px, py, _ = jax.lax.fori_loop(0, iterations, sweep, (tuple(px), tuple(py), done))
+    return px, py

@@ -85,6 +85,36 @@ class EpisodeState:
     true_forces: jax.Array
 
 
+@struct.dataclass
+class ResetTable:
+    """The state after each condition's passive window: world PuckState [N, 4, 2] with
+    warm-start impulses, observation float32 [N, T, 4, 4]."""
+
+    world: PuckState
+    observation: jax.Array
+
+
+_TABLE_ROWS = 64  # conditions are padded to a multiple of this: both splits share one program
+
+
+def passive_table(cfg_world: WorldConfig, cfg_obs: O.ObserverConfig, pos, vel, masses,
+                  forces) -> ResetTable:
+    """observe_passive for N conditions at once: pos, vel [N, 4, 2], masses [N, 4], forces
+    [N, 4, 4] -> ResetTable [N]."""
+    n = pos.shape[0]
+    rows = -(-n // _TABLE_ROWS) * _TABLE_ROWS
+    pad = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], rows - n, 0)])  # noqa: E731
+    world, observation = _passive_table(cfg_world, cfg_obs, pad(pos), pad(vel), pad(masses),
+                                        pad(forces))
+    return ResetTable(world=jax.tree_util.tree_map(lambda a: a[:n], world),
+                      observation=observation[:n])
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _passive_table(cfg_world, cfg_obs, pos, vel, masses, forces):
+    return O.observe_passive(cfg_world, cfg_obs, PuckState(pos=pos, vel=vel), masses, forces)
+
+
 def _info(ep: EpisodeState, observation) -> dict:
     return dict(belief=ep.belief, log_posterior=ep.belief.log_posterior, world=ep.world,
                 cursor=ep.cursor, frames=ep.frames, n_actions=ep.n_actions,
@@ -164,6 +194,7 @@ class PhysimEnv(Env):
         self._forces = jnp.asarray(conditions.forces)
         self._h0 = O.initial_entropy(space, target)
         self._threshold = DONE_FRACTION * self._h0
+        self._table: Optional[ResetTable] = None
 
     # --- brax Env interface --------------------------------------------------------------
 
@@ -240,9 +271,9 @@ class PhysimEnv(Env):
             raise ValueError(f"condition {condition} out of range 0..{self._n_conditions - 1}")
         idx = jnp.clip(jnp.asarray(condition, jnp.int32), 0, self._n_conditions - 1)
         masses, forces = self._masses[idx], self._forces[idx]
-        world = PuckState(pos=self._pos[idx], vel=self._vel[idx])
-        world, observation = O.observe_passive(self._cfg_world, self._cfg_obs, world, masses,
-                                               forces)
+        table = self._reset_table()
+        world = jax.tree_util.tree_map(lambda a: a[idx], table.world)
+        observation = table.observation[idx]
         zero_f = jnp.zeros((), jnp.float32)
         ep = EpisodeState(
             belief=O.init_observer(self._arrays), world=world,
@@ -253,6 +284,17 @@ class PhysimEnv(Env):
         return State(pipeline_state=ep, obs=self._flat_obs(observation), reward=zero_f,
                      done=zero_f, metrics=dict(target_bits=zero_f, mismatched_bits=zero_f),
                      info=_info(ep, observation))
+
+    def _reset_table(self) -> "ResetTable":
+        """Every condition's passive window, simulated once per env (on first use) and then
+        looked up: a reset depends on its condition alone, so compiled programs that reset
+        (training's auto-reset, evaluation) index this table instead of carrying their own
+        copy of the physics. Computed eagerly even when first asked for inside a trace."""
+        if self._table is None:
+            with jax.ensure_compile_time_eval():
+                self._table = passive_table(self._cfg_world, self._cfg_obs, self._pos,
+                                            self._vel, self._masses, self._forces)
+        return self._table
 
     def _action_index(self, action) -> jax.Array:
         if isinstance(action, (int, np.integer, bool, np.bool_)):

@@ -184,15 +184,20 @@ def cap_velocity(cfg: WorldConfig, vx, vy, h):
 
 
 def _events(cfg: WorldConfig, c0x, c0y, c1x, c1y, vx, vy, inv_mass):
-    """Up to ``max_toi_events`` events per puck, earliest first: returns (c1x, c1y, vx, vy)."""
-    alpha0 = jnp.zeros_like(c0x)
-    for _ in range(cfg.max_toi_events):
-        event, alpha, wall = earliest_event(cfg, c0x, c0y, c1x, c1y, alpha0)
-        c0x, c0y, c1x, c1y, vx, vy, alpha0 = jax.lax.cond(
+    """Up to ``max_toi_events`` events per puck, earliest first: returns (c1x, c1y, vx, vy).
+
+    The events run in a ``lax.fori_loop`` (one copy of the event in the compiled program)."""
+
+    def one(_, o):
+        event, alpha, wall = earliest_event(cfg, o[0], o[1], o[2], o[3], o[6])
+        return jax.lax.cond(
             jnp.any(event),
-            lambda o, event=event, alpha=alpha, wall=wall: solve_event(
-                cfg, event, alpha, wall, *o, inv_mass),
-            lambda o: o, (c0x, c0y, c1x, c1y, vx, vy, alpha0))
+            lambda o: solve_event(cfg, event, alpha, wall, *o, inv_mass),
+            lambda o: o, o)
+
+    alpha0 = jnp.zeros_like(c0x)
+    _, _, c1x, c1y, vx, vy, _ = jax.lax.fori_loop(0, cfg.max_toi_events, one,
+                                                  (c0x, c0y, c1x, c1y, vx, vy, alpha0))
     return c1x, c1y, vx, vy
 
 

@@ -65,6 +65,31 @@ def test_sizes_and_reset(env, rollout):
     assert not np.allclose(s.info["world"].pos, CONDS.pos[0])
 
 
+def test_reset_is_the_passive_window_from_a_table():
+    """reset_to looks its condition up in a table of passive windows, simulated once per env
+    (even when first asked for inside jit): it equals observe_passive on that condition."""
+    fresh = PhysimEnv("force", space=SPACE, conditions=CONDS)  # no table yet
+    assert fresh._table is None
+    states = jax.jit(jax.vmap(fresh.reset_to))(jnp.arange(3))
+    assert fresh._table is not None and not isinstance(fresh._table.observation,
+                                                       jax.core.Tracer)
+    for c in range(3):
+        ws, obs = O.observe_passive(fresh.cfg_world, fresh.cfg_obs,
+                                    PuckState(pos=CONDS.pos[c], vel=CONDS.vel[c]),
+                                    CONDS.masses[c], CONDS.forces[c])
+        # the table runs the conditions as one batch: equal up to float32 rounding
+        np.testing.assert_allclose(states.info["observation"][c], obs, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(states.info["world"].pos[c], ws.pos, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(states.info["world"].vel[c], ws.vel, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(states.info["world"].pair_impulse[c], ws.pair_impulse,
+                                   rtol=1e-6, atol=1e-6)
+        assert int(states.info["condition"][c]) == c
+    # the same table serves reset outside jit, bit for bit
+    one = fresh.reset(jax.random.PRNGKey(0))
+    k = int(one.info["condition"])
+    np.testing.assert_array_equal(one.obs, states.obs[k])
+
+
 def test_step_shapes_posterior_and_rewards(env, rollout):
     h0 = env.initial_entropy
     assert h0 == pytest.approx(2.0)
