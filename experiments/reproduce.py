@@ -32,21 +32,15 @@ import dataclasses
 import json
 import os
 import platform
-import contextlib
-import importlib
-import io
-import multiprocessing
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Optional
-
-from tqdm import tqdm
 
 from agents.config import PRESETS
 from agents.networks import MODELS
 from experiments import figures, findings, report, runs
+from experiments.workers import run_module, run_pool
 from physim.observer import TARGETS
 
 
@@ -91,19 +85,6 @@ def baseline_dir(out: Path, task: str, policy: str, seed: Optional[int] = None) 
     return d if seed is None else d / f"seed_{seed}"
 
 
-def _python(args: list[str]) -> None:
-    """``python -m args`` inside this (worker) process: the module's ``main``. Workers live for
-    the whole reproduction, so jax is imported once per worker, not once per step."""
-    module, argv = args[0], args[1:]
-    try:
-        with contextlib.redirect_stdout(io.StringIO()):  # their one-line summaries
-            rc = importlib.import_module(module).main(argv)
-    except SystemExit as e:  # argparse usage errors
-        rc = e.code
-    if rc not in (0, None):
-        raise RuntimeError(f"python -m {' '.join(args)} failed ({rc})")
-
-
 def _n_rows(path: Path) -> int:
     return len(runs.read_jsonl(path)) if path.exists() else 0
 
@@ -125,11 +106,11 @@ def train_job(out: Path, scale: Scale, task: str, model: str) -> dict:
         target = dirs[0] if scale.seeds == 1 else run_dir(out, task, model)
         base += ["--seeds", str(scale.seeds), "--out", str(target)]
         if all((d / "config.json").exists() for d in dirs):
-            _python(base + ["--resume"])
+            run_module(base + ["--resume"])
         else:
             chunk = ([] if scale.chunk_episodes is None
                      else ["--chunk-episodes", str(scale.chunk_episodes)])
-            _python(base + ["--task", task, "--model", model, "--preset", scale.preset,
+            run_module(base + ["--task", task, "--model", model, "--preset", scale.preset,
                             *scale.env_args(), *chunk])
         trained = True
     t1 = time.perf_counter()
@@ -138,7 +119,7 @@ def train_job(out: Path, scale: Scale, task: str, model: str) -> dict:
         raise RuntimeError(f"no training run in {', '.join(map(str, missing))} (--no-train)")
     todo = [d for d in dirs if _stale(d / "eval.jsonl", d / "metrics.jsonl")]
     if todo:
-        _python(["experiments.evaluate", "--split", "test", "--run", *map(str, todo)])
+        run_module(["experiments.evaluate", "--split", "test", "--run", *map(str, todo)])
     return dict(job=f"train {task} {model}", train_s=round(t1 - t0, 1) if trained else None,
                 eval_s=round(time.perf_counter() - t1, 1))
 
@@ -152,14 +133,14 @@ def baseline_job(out: Path, scale: Scale, task: str, policy: str) -> dict:
         for s in range(scale.seeds):
             d = baseline_dir(out, task, "random", s)
             if not (d / "eval.jsonl").exists():
-                _python(common + ["--seed", str(s), "--split", "test", "--out", str(d)])
+                run_module(common + ["--seed", str(s), "--split", "test", "--out", str(d)])
         d = baseline_dir(out, task, "random_train", 0)
         if scale.random_train and not (d / "eval.jsonl").exists():
-            _python(common + ["--seed", "0", "--split", "train", "--out", str(d)])
+            run_module(common + ["--seed", "0", "--split", "train", "--out", str(d)])
     else:
         d = baseline_dir(out, task, "eig", 0)
         if not (d / "eval.jsonl").exists():
-            _python(common + ["--seed", "0", "--split", "test", "--top-k",
+            run_module(common + ["--seed", "0", "--split", "test", "--top-k",
                               str(scale.planner_top_k), "--candidates",
                               str(scale.planner_candidates), "--out", str(d)])
     return dict(job=f"{policy} {task}", eval_s=round(time.perf_counter() - t0, 1))
@@ -173,17 +154,8 @@ def run_jobs(out: Path, scale: Scale, jobs: int, progress: bool = True) -> list[
     if scale.planner:
         work += [(baseline_job, t, "eig") for t in TARGETS]
     work += [(baseline_job, t, "random") for t in TARGETS]
-    done = []
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(jobs, mp_context=ctx) as pool, tqdm(total=len(work), desc="reproduce",
-                                                 disable=not progress) as bar:
-        futures = {pool.submit(fn, out, scale, t, x): (t, x) for fn, t, x in work}
-        for fut in as_completed(futures):
-            r = fut.result()
-            done.append(r)
-            bar.set_postfix_str(r["job"])
-            bar.update()
-    return done
+    return run_pool([(fn, (out, scale, t, x)) for fn, t, x in work], jobs, "reproduce",
+                    progress)
 
 
 def load_records(out: Path, scale: Scale) -> tuple[dict, dict]:

@@ -212,6 +212,27 @@ def test_reproduce_end_to_end_tiny(tmp_path):
     assert all(r.get("train_s") is None for r in timings)
 
 
+@pytest.mark.slow
+def test_protocol_tiny(tmp_path):
+    """The timed protocol at tiny settings: its runs, test games, random baseline and
+    protocol.json with wall times and the Welch tests."""
+    out = tmp_path / "p"
+    cmd = [sys.executable, "-m", "experiments.protocol", "--preset", "fast", "--episodes", "3",
+           "--models", "mlp", "--tasks", "mass", "--hypotheses", "small:4x4", "--frames", "10",
+           "--chunk-episodes", "3", "--no-progress", "--out", str(out)]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=1500)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert len(read_jsonl(out / "mass_mlp" / "metrics.jsonl")) == 3
+    assert json.loads((out / "mass_mlp" / "config.json").read_text())["hypotheses"] == "small:4x4"
+    assert len(read_jsonl(out / "mass_mlp" / "eval.jsonl")) == 20
+    assert len(read_jsonl(out / "mass_random" / "eval.jsonl")) == 20
+    result = json.loads((out / "protocol.json").read_text())
+    (run,) = result["runs"]
+    assert run["model"] == "mlp" and run["train_wall_s"] > 0 and run["eval_wall_s"] > 0
+    assert result["random_eval_wall_s"]["mass"] > 0 and result["wall_s"] > run["train_wall_s"]
+    assert set(run["test_vs_random"]["welch"]) >= {"done_step", "target_bits"}
+
+
 def test_ewma_matches_pandas_definition_and_skips_missing():
     from experiments.figures import ewma
 

@@ -1,0 +1,48 @@
+"""Jobs in worker processes that run ``python -m`` modules in-process.
+
+A worker is spawned (jax must not be forked) and lives for the whole pool, so jax is imported
+once per worker, and programs a worker compiled stay compiled for its next job. One training
+process keeps about one core busy: ``jobs = 2`` uses both cores of a 2-core machine.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import io
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Callable, Sequence
+
+from tqdm import tqdm
+
+
+def run_module(args: list[str]) -> None:
+    """``python -m args`` inside this process: the module's ``main(argv)``, its stdout (the
+    one-line summaries) dropped; RuntimeError if it fails."""
+    module, argv = args[0], args[1:]
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            rc = importlib.import_module(module).main(argv)
+    except SystemExit as e:  # argparse usage errors
+        rc = e.code
+    if rc not in (0, None):
+        raise RuntimeError(f"python -m {' '.join(args)} failed ({rc})")
+
+
+def run_pool(work: Sequence[tuple[Callable, tuple]], jobs: int, desc: str,
+             progress: bool = True) -> list[dict]:
+    """``fn(*args)`` for every (fn, args) of ``work`` (picklable, module-level fns returning
+    dicts with a "job" name), ``jobs`` at a time in the given order; results in completion
+    order, with a tqdm bar over the jobs."""
+    done = []
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(jobs, mp_context=ctx) as pool, tqdm(
+            total=len(work), desc=desc, disable=not progress) as bar:
+        futures = [pool.submit(fn, *args) for fn, args in work]
+        for fut in as_completed(futures):
+            r = fut.result()
+            done.append(r)
+            bar.set_postfix_str(r["job"])
+            bar.update()
+    return done
