@@ -4,7 +4,9 @@
 
 * ``reset(rng)``: pick a start condition (fixed, or uniform over the split, drawn from ``rng``),
   run the passive window of T frames (nothing controlled; it gives the first observation and
-  does not update the uniform prior), put the cursor at (0, 0).
+  does not update the uniform prior), put the cursor at (0, 0). The passive windows of all
+  conditions are simulated once per environment, on first use, and looked up after that
+  (:func:`passive_table`), so compiled programs that reset carry no physics for it.
 * ``step(state, action)``: decode the action (0..644) from the cursor, observe it with the
   Bayesian observer (:func:`physim.observer.observe_action`), reward = the drop in entropy of
   the *target* marginal (bits), metrics: ``target_bits`` (the reward) and ``mismatched_bits``
