@@ -52,6 +52,7 @@ class TrainConfig:
     double_q: bool = False
     rqn_hidden: int = 16
     q_init: float = 0.0
+    obs_norm: bool = False  # scale the observation's features to about [-1, 1] (networks)
     # exploration and target network, in completed episodes
     eps_start: float = 0.5
     eps_decay: float = 0.95

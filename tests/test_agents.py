@@ -50,6 +50,23 @@ def test_optimistic_initialisation():
     np.testing.assert_allclose(p["params"]["Dense_0"]["bias"], np.full(645, 5.0))
 
 
+def test_obs_norm_maps_each_feature_of_the_arena_to_unit_range():
+    """obs_norm: per puck and frame, (m, phi, x, y) -> (m / 5, phi / pi - 1, x / 3 - 1, y / 2 - 1);
+    a network with it equals the same parameters applied to the normalised observation."""
+    from agents.networks import normalize_obs
+    feats = jnp.array([5.0, 2 * np.pi, 6.0, 4.0])  # fast, full turn, top-right corner
+    obs = jnp.tile(feats, 160)  # [640]: 40 frames x 4 pucks x 4 features
+    np.testing.assert_allclose(normalize_obs(obs), np.ones(640), rtol=1e-6)
+    np.testing.assert_allclose(normalize_obs(jnp.tile(jnp.array([0.0, 0.0, 0.0, 0.0]), 160)),
+                               np.tile([0.0, -1.0, -1.0, -1.0], 160), rtol=1e-6)
+    x = jax.random.uniform(jax.random.PRNGKey(0), (3, 640), maxval=4.0)
+    for model in ("mlp", "rqn"):
+        raw, normed = make_network(model), make_network(model, obs_norm=True)
+        p = raw.init(jax.random.PRNGKey(1), x[0])
+        np.testing.assert_allclose(normed.apply(p, x), raw.apply(p, normalize_obs(x)), rtol=1e-6)
+        assert not np.allclose(normed.apply(p, x), raw.apply(p, x))
+
+
 def test_rqn_reads_frames_in_order():
     """Reversing the 40 frames changes the RQN's output (it is recurrent), not the shape."""
     rqn = make_network("rqn")
