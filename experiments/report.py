@@ -133,6 +133,17 @@ def _section_behaviour(f: dict, tasks, focus: str) -> list[str]:
     return out
 
 
+def _wall_line(s: dict) -> str:
+    """The call's wall time, saying when its training runs came from an earlier call."""
+    train = [t for t in s.get("timings", []) if t.get("job", "").startswith("train")]
+    reused = [t for t in train if t.get("train_s") is None]
+    line = f"Wall time of this call: {s['wall_s']:.0f} s on {s['machine']}"
+    if reused:
+        line += (f" ({len(reused)} of {len(train)} training jobs reused from an earlier "
+                 "call, not timed here)")
+    return line + "  "
+
+
 def _trained_lines(s: dict) -> list[str]:
     """A warning where a run has fewer training episodes than the scale asks for."""
     short = {k: n for k, n in s.get("episodes_trained", {}).items() if n < s["episodes"]}
@@ -154,7 +165,7 @@ def render_report(settings: dict, f: dict, figures: dict[str, str]) -> str:
     focus = f["focus"]
     s = settings
     out = ["# physim: the paper's results, reproduced", "",
-           f"Command: `{s['command']}`  ", f"Wall time: {s['wall_s']:.0f} s on {s['machine']}  ",
+           f"Command: `{s['command']}`  ", _wall_line(s),
            f"Preset `{s['preset']}`, {s['episodes']} training episodes per model and task, "
            f"seeds {s['seeds']}, test split (20 games per seed), EIG planner K = "
            f"{s['planner_top_k']}, {s['planner_candidates']} candidates.", "",

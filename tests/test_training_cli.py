@@ -167,9 +167,14 @@ def test_reproduce_analysis_writes_figures_stats_report(run4, tmp_path):
             d = reproduce.baseline_dir(out, t, p, 0)
             d.mkdir(parents=True)
             shutil.copy(games / "eval.jsonl", d)
-    settings = dict(command="test", wall_s=1.0, machine="test", **dataclasses.asdict(scale))
+    timings = [dict(job="train mass rqn", train_s=None, eval_s=1.0),
+               dict(job="train force rqn", train_s=3.0, eval_s=1.0)]
+    settings = dict(command="test", wall_s=1.0, machine="test", timings=timings,
+                    **dataclasses.asdict(scale))
     reproduce.analyse(out, scale, settings)
     report = (out / "report.md").read_text()
+    # a call that reused a finished training run says so beside its wall time
+    assert "Wall time of this call: 1 s on test (1 of 2 training jobs reused" in report
     for name in FIGURES:
         png = out / "figures" / f"{name}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size < 200_000
