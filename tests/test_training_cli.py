@@ -249,3 +249,23 @@ def test_ewma_matches_pandas_definition_and_skips_missing():
     got = ewma([None, None] + x, 2)  # the loss is null before the replay buffer fills
     assert np.isnan(got[:2]).all()
     np.testing.assert_allclose(got[2:], want)
+
+
+def test_atomic_write_keeps_the_old_file_on_failure_and_honours_the_umask(tmp_path):
+    """A writer that fails leaves the previous file and no temporary behind; a new file gets
+    0o666 less the umask, as open() gives (tempfile.mkstemp's 0o600 hid reports)."""
+    import os
+    from experiments import runs
+    target = tmp_path / "report.md"
+    runs.atomic_write_text(target, "first")
+    old_umask = os.umask(0o022)
+    os.umask(old_umask)
+    assert target.stat().st_mode & 0o777 == 0o666 & ~old_umask
+
+    def broken(tmp):
+        Path(tmp).write_text("half")
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError, match="disk full"):
+        runs.atomic_write(target, broken)
+    assert target.read_text() == "first" and [p.name for p in tmp_path.iterdir()] == ["report.md"]
