@@ -15,10 +15,11 @@ import jax
 import jax.numpy as jnp
 
 from physim import contacts as C
-from physim import toi
+from physim import one_contact, toi
 from physim.batching import STATE_TRAILING, flatten_batch, self_batching
-from physim.compaction import on_subset
+from physim.compaction import DENSE_MAX, on_subset
 from physim.config import WorldConfig
+from physim.materialize import materialize
 from physim.forces import cursor_impulse, pair_forces
 from physim.state import N_PAIRS, N_PUCKS, N_WALLS, PAIRS, PuckState
 from physim.validation import check_inputs
@@ -86,30 +87,34 @@ def frame(cfg: WorldConfig, x: Soa, prm: Params, obj, cursor_x, cursor_y) -> Soa
     controlled = tuple(obj == k + 1 for k in range(N_PUCKS))
 
     # 1. contacts from the positions at the start of the frame
-    pair_touch, wall_touch = C.touching(cfg, px, py)
-    # the cursor's impulse is applied before b2World::Step
-    vx, vy = cursor_impulse(cfg, px, py, cursor_x, cursor_y, controlled, inv_m, x.vx, x.vy)
-    # 2. integrate velocities: forces, then Box2D 2.3's Taylor-form damping
-    fx, fy = pair_forces(cfg, px, py, masses, prm.strength)
-    vx2, vy2 = [], []
-    for k in range(N_PUCKS):
-        damping = jnp.where(controlled[k], jnp.float32(cfg.control_damping),
-                            jnp.float32(cfg.linear_damping))
-        factor = jnp.clip(1.0 - h * damping, 0.0, 1.0)
-        vx2.append((vx[k] + h * (inv_m[k] * fx[k])) * factor)
-        vy2.append((vy[k] + h * (inv_m[k] * fy[k])) * factor)
+    code = materialize(lambda px, py: one_contact.contact_code(*C.touching(cfg, px, py)),
+                       px, py)
+
+    # the cursor's impulse is applied before b2World::Step; 2. integrate velocities: forces,
+    # then Box2D 2.3's Taylor-form damping
+    def velocities(px, py, vx, vy, cursor_x, cursor_y):
+        vx, vy = cursor_impulse(cfg, px, py, cursor_x, cursor_y, controlled, inv_m, vx, vy)
+        fx, fy = pair_forces(cfg, px, py, masses, prm.strength)
+        vx2, vy2 = [], []
+        for k in range(N_PUCKS):
+            damping = jnp.where(controlled[k], jnp.float32(cfg.control_damping),
+                                jnp.float32(cfg.linear_damping))
+            factor = jnp.clip(1.0 - h * damping, 0.0, 1.0)
+            vx2.append((vx[k] + h * (inv_m[k] * fx[k])) * factor)
+            vy2.append((vy[k] + h * (inv_m[k] * fy[k])) * factor)
+        return tuple(vx2), tuple(vy2)
+
+    vx2, vy2 = materialize(velocities, px, py, x.vx, x.vy, cursor_x, cursor_y)
     # 3. sequential impulses, warm started; 4. integrate positions; 5. position solver.
-    # Only worlds with a contact need 3 and 5; they are gathered into a buffer of a quarter
-    # of the batch (physim.compaction) and the rest just integrate.
-    zero = jnp.zeros_like(px[0])
-    no_pair = tuple((zero, zero) for _ in range(N_PAIRS))
-    no_wall = tuple(tuple((zero, zero) for _ in range(N_WALLS)) for _ in range(N_PUCKS))
-    free = _integrate(cfg, px, py, vx2, vy2) + (no_pair, no_wall)
-    touched = functools.reduce(jnp.logical_or,
-                               pair_touch + [t for row in wall_touch for t in row])
+    # Worlds with no contact just integrate; those with exactly one (96% of the rest) are
+    # solved on the whole batch by elementwise arithmetic (physim.one_contact); the few with
+    # several are gathered into small buffers for the general solver (physim.compaction).
+    base = one_contact.solve_one(cfg, code, px, py, vx2, vy2, inv_m, x.pair_imp, x.wall_imp,
+                                 functools.partial(_integrate, cfg))
 
     def solve(ops, valid):
-        px, py, vx2, vy2, inv_m, pair_touch, wall_touch, pair_imp, wall_imp = ops
+        px, py, vx2, vy2, inv_m, pair_imp, wall_imp = ops
+        pair_touch, wall_touch = C.touching(cfg, px, py)
         pair_touch = [t & valid for t in pair_touch]
         wall_touch = [[t & valid for t in row] for row in wall_touch]
         cons = C.build_contacts(cfg, px, py, vx2, vy2, inv_m, pair_touch, wall_touch,
@@ -125,16 +130,21 @@ def frame(cfg: WorldConfig, x: Soa, prm: Params, obj, cursor_x, cursor_y) -> Soa
                                for w in range(N_WALLS)) for k in range(N_PUCKS))
         return nx, ny, nvx, nvy, pair_imp, wall_imp
 
-    ops = (px, py, tuple(vx2), tuple(vy2), inv_m, pair_touch, wall_touch, x.pair_imp,
-           x.wall_imp)
-    nx, ny, nvx, nvy, pair_imp, wall_imp = on_subset(touched, solve, ops, free,
-                                                     cap=max(8, px[0].shape[0] // 4))
+    ops = (px, py, tuple(vx2), tuple(vy2), inv_m, x.pair_imp, x.wall_imp)
+    nx, ny, nvx, nvy, pair_imp, wall_imp = on_subset(code == one_contact.SEVERAL, solve, ops, base,
+                                                     cap=_multi_cap(px[0].shape[0]))
     # 6. time of impact against the walls, pucks flattened: [4 * B]
     flat = lambda t: jnp.concatenate(t)  # noqa: E731
     sweep = (flat(px), flat(py), flat(nx), flat(ny), flat(nvx), flat(nvy))
     c1x, c1y, fvx, fvy = toi.solve_toi(cfg, *sweep, flat(inv_m))
     split = lambda a: tuple(jnp.split(a, N_PUCKS))  # noqa: E731
     return Soa(split(c1x), split(c1y), split(fvx), split(fvy), pair_imp, wall_imp)
+
+
+def _multi_cap(n: int) -> int:
+    """Slots of the general solver's buffer for n worlds: the worlds with several contacts
+    are about 1% of a large batch; a small one (one observer episode) collides together."""
+    return max(8, n // 4 if n <= DENSE_MAX else n // 64)
 
 
 def _integrate(cfg: WorldConfig, px, py, vx, vy):
