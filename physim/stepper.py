@@ -87,8 +87,9 @@ def frame(cfg: WorldConfig, x: Soa, prm: Params, obj, cursor_x, cursor_y) -> Soa
     controlled = tuple(obj == k + 1 for k in range(N_PUCKS))
 
     # 1. contacts from the positions at the start of the frame
-    code = materialize(lambda px, py: one_contact.contact_code(*C.touching(cfg, px, py)),
-                       px, py)
+    with jax.named_scope("contact_code"):
+        code = materialize(lambda px, py: one_contact.contact_code(*C.touching(cfg, px, py)),
+                           px, py)
 
     # the cursor's impulse is applied before b2World::Step; 2. integrate velocities: forces,
     # then Box2D 2.3's Taylor-form damping
@@ -104,13 +105,15 @@ def frame(cfg: WorldConfig, x: Soa, prm: Params, obj, cursor_x, cursor_y) -> Soa
             vy2.append((vy[k] + h * (inv_m[k] * fy[k])) * factor)
         return tuple(vx2), tuple(vy2)
 
-    vx2, vy2 = materialize(velocities, px, py, x.vx, x.vy, cursor_x, cursor_y)
+    with jax.named_scope("velocities"):
+        vx2, vy2 = materialize(velocities, px, py, x.vx, x.vy, cursor_x, cursor_y)
     # 3. sequential impulses, warm started; 4. integrate positions; 5. position solver.
     # Worlds with no contact just integrate; those with exactly one (96% of the rest) are
     # solved on the whole batch by elementwise arithmetic (physim.one_contact); the few with
     # several are gathered into small buffers for the general solver (physim.compaction).
-    base = one_contact.solve_one(cfg, code, px, py, vx2, vy2, inv_m, x.pair_imp, x.wall_imp,
-                                 functools.partial(_integrate, cfg))
+    with jax.named_scope("one_contact"):
+        base = one_contact.solve_one(cfg, code, px, py, vx2, vy2, inv_m, x.pair_imp,
+                                     x.wall_imp, functools.partial(_integrate, cfg))
 
     def solve(ops, valid):
         px, py, vx2, vy2, inv_m, pair_imp, wall_imp = ops
@@ -131,14 +134,14 @@ def frame(cfg: WorldConfig, x: Soa, prm: Params, obj, cursor_x, cursor_y) -> Soa
         return nx, ny, nvx, nvy, pair_imp, wall_imp
 
     ops = (px, py, tuple(vx2), tuple(vy2), inv_m, x.pair_imp, x.wall_imp)
-    nx, ny, nvx, nvy, pair_imp, wall_imp = on_subset(code == one_contact.SEVERAL, solve, ops, base,
-                                                     cap=_multi_cap(px[0].shape[0]))
-    # 6. time of impact against the walls, pucks flattened: [4 * B]
-    flat = lambda t: jnp.concatenate(t)  # noqa: E731
-    sweep = (flat(px), flat(py), flat(nx), flat(ny), flat(nvx), flat(nvy))
-    c1x, c1y, fvx, fvy = toi.solve_toi(cfg, *sweep, flat(inv_m))
-    split = lambda a: tuple(jnp.split(a, N_PUCKS))  # noqa: E731
-    return Soa(split(c1x), split(c1y), split(fvx), split(fvy), pair_imp, wall_imp)
+    with jax.named_scope("several_contacts"):
+        nx, ny, nvx, nvy, pair_imp, wall_imp = on_subset(code == one_contact.SEVERAL, solve,
+                                                         ops, base,
+                                                         cap=_multi_cap(px[0].shape[0]))
+    # 6. time of impact against the walls
+    with jax.named_scope("toi"):
+        c1x, c1y, fvx, fvy = toi.solve_toi(cfg, px, py, nx, ny, nvx, nvy, inv_m)
+    return Soa(c1x, c1y, fvx, fvy, pair_imp, wall_imp)
 
 
 def _multi_cap(n: int) -> int:

@@ -1,8 +1,8 @@
 """Box2D 2.3's time-of-impact pass for puck-wall contacts (b2World::SolveTOI), vectorised.
 
 Box2D does no TOI between two non-bullet dynamic bodies, and a TOI island holds one puck and
-the walls it touches, so every puck's events are independent of the other pucks': this module
-works on flat arrays of pucks, [N] = 4 pucks x B worlds.
+the walls it touches, so every puck's events are independent of the other pucks': the events
+are solved on flat arrays of pucks, [N] = 4 pucks x the worlds gathered.
 
 For a puck sweeping linearly from c0 to c1 against a wall face, the separation function of
 b2TimeOfImpact is linear in time; we follow its root finder step by step (first a bisection,
@@ -202,26 +202,32 @@ def _events(cfg: WorldConfig, c0x, c0y, c1x, c1y, vx, vy, inv_mass):
 
 
 def solve_toi(cfg: WorldConfig, c0x, c0y, c1x, c1y, vx, vy, inv_mass):
-    """The whole TOI pass for flat pucks [N] sweeping c0 -> c1: returns (c1x, c1y, vx, vy).
+    """The whole TOI pass for pucks sweeping c0 -> c1: returns (c1x, c1y, vx, vy).
 
-    Only pucks that start or end the frame near a wall can have an event, and they are few:
-    they are gathered into a buffer of N / 16 (at least 8) slots, solved there and scattered
-    back (``physim.compaction``).
+    Every argument is a tuple of 4 [B] arrays (one per puck), and so is every result. Only
+    pucks that start or end the frame near a wall can have an event, and they are few: the
+    worlds holding one are gathered into buffers of B / 64 (at least 8) worlds, their pucks
+    solved there as one flat batch and scattered back (``physim.compaction``).
     """
     target, tol = _targets(cfg)
-    near = jnp.zeros(c0x.shape, bool)
-    for nx, ny, off in walls(cfg):
-        s = jnp.minimum(nx * c0x + ny * c0y, nx * c1x + ny * c1y) - off
-        near = near | (s < target + tol)
+    near = jnp.zeros(c0x[0].shape, bool)
+    for k in range(N_PUCKS):
+        for nx, ny, off in walls(cfg):
+            s = jnp.minimum(nx * c0x[k] + ny * c0y[k], nx * c1x[k] + ny * c1y[k]) - off
+            near = near | (s < target + tol)
     mid_x = jnp.float32(0.5 * (cfg.interior[0] + cfg.interior[1]))
     mid_y = jnp.float32(0.5 * (cfg.interior[2] + cfg.interior[3]))
 
     def fn(ops, valid):
-        c0x, c0y, c1x, c1y, vx, vy, im = ops
+        flat = [jnp.concatenate(a) for a in ops]
+        c0x, c0y, c1x, c1y, vx, vy, im = flat
+        valid = jnp.concatenate([valid] * N_PUCKS)
         # a padding slot sweeps through the middle of the arena: it never meets a wall
         c0x, c1x = jnp.where(valid, c0x, mid_x), jnp.where(valid, c1x, mid_x)
         c0y, c1y = jnp.where(valid, c0y, mid_y), jnp.where(valid, c1y, mid_y)
-        return _events(cfg, c0x, c0y, c1x, c1y, vx, vy, im)
+        out = _events(cfg, c0x, c0y, c1x, c1y, vx, vy, im)
+        return tuple(tuple(jnp.split(a, N_PUCKS)) for a in out)
 
+    n = c0x[0].shape[0]
     return on_subset(near, fn, (c0x, c0y, c1x, c1y, vx, vy, inv_mass), (c1x, c1y, vx, vy),
-                     cap=max(8, c0x.shape[0] // 16), dense_max=N_PUCKS * DENSE_MAX)
+                     cap=max(8, n // 4 if n <= DENSE_MAX else n // 64))
