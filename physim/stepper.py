@@ -191,12 +191,12 @@ def _rollout_block(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor_p
 
     def body(x, c):
         x = frame(cfg, x, prm, obj, c[:, 0], c[:, 1])
-        # batch-minor [4, B] per coordinate; interleaved to [T, B, 4, 2] once, at the end
-        return x, tuple(jnp.stack(a) for a in (x.px, x.py, x.vx, x.vy))
+        # each frame written in the result's own layout [B, 4, 2]: a transpose of the
+        # whole [T, ...] trajectory afterwards cost a tenth of the rollout
+        inter = lambda u, v: jnp.stack([jnp.stack(u, -1), jnp.stack(v, -1)], -1)  # noqa: E731
+        return x, (inter(x.px, x.py), inter(x.vx, x.vy))
 
-    x, (px, py, vx, vy) = jax.lax.scan(body, to_soa(s), path)
-    pos = jnp.stack([px, py], -1).transpose(0, 2, 1, 3)
-    vel = jnp.stack([vx, vy], -1).transpose(0, 2, 1, 3)
+    x, (pos, vel) = jax.lax.scan(body, to_soa(s), path)
     return x, (pos, vel)
 
 
