@@ -35,6 +35,7 @@ from physim.forces import EPS
 from physim.materialize import materialize
 from physim.state import N_PAIRS, N_PUCKS, N_WALLS, PAIRS
 
+N_CONTACTS = N_PAIRS + N_PUCKS * N_WALLS
 NONE, SEVERAL = -1, -2  # contact codes of a world with no contact / with more than one
 
 
@@ -56,20 +57,20 @@ def _wall_index(k: int, w: int) -> int:
     return N_PAIRS + k * N_WALLS + w
 
 
-def solve_one(cfg: WorldConfig, code, px, py, vx, vy, inv_mass, pair_imp, wall_imp, integrate):
+def solve_one(cfg: WorldConfig, code, px, py, vx, vy, inv_mass, imp, integrate):
     """Warm start, velocity iterations, integration and position solver of one-contact worlds.
 
     code: int32 [B] from ``contact_code``; px, py: positions at the start of the frame; vx, vy:
-    velocities after forces and damping; inv_mass: 4 x [B]; pair_imp, wall_imp: warm-start
-    impulses (6 x (n, t), 4 x 4 x (n, t)); integrate(px, py, vx, vy) -> (px, py, vx, vy)
+    velocities after forces and damping; inv_mass: 4 x [B]; imp: warm-start impulses
+    [B, 22, 2] in ``contact_code``'s order; integrate(px, py, vx, vy) -> (px, py, vx, vy)
     tuples is the frame's position integration (with the travel cap).
 
-    Returns (px, py, vx, vy, pair_imp, wall_imp) as the general solver does. Correct where
+    Returns (px, py, vx, vy, imp) as the general solver does. Correct where
     code >= 0, and the plain integration where code is NONE; where it is SEVERAL the values
     are those of NONE and must be replaced.
     """
     setup = materialize(functools.partial(_setup, cfg), code, px, py, vx, vy, inv_mass,
-                        pair_imp, wall_imp)
+                        imp)
     ma, mb, k_sum, nm, nx, ny, vn, vt, bias, ni0, ti0 = setup
     ni, ti = materialize(functools.partial(_velocity_iterations, cfg),
                          k_sum, nm, vn, vt, bias, ni0, ti0)
@@ -88,12 +89,9 @@ def solve_one(cfg: WorldConfig, code, px, py, vx, vy, inv_mass, pair_imp, wall_i
     is_a, is_b = _roles(code)
     nxs = tuple(_apply(is_a[k], is_b[k], nxs[k], ma * sx, mb * sx) for k in range(N_PUCKS))
     nys = tuple(_apply(is_a[k], is_b[k], nys[k], ma * sy, mb * sy) for k in range(N_PUCKS))
-    out_pair = tuple((jnp.where(code == c, ni, 0.0), jnp.where(code == c, ti, 0.0))
-                     for c in range(N_PAIRS))
-    out_wall = tuple(tuple((jnp.where(code == _wall_index(k, w), ni, 0.0),
-                            jnp.where(code == _wall_index(k, w), ti, 0.0))
-                           for w in range(N_WALLS)) for k in range(N_PUCKS))
-    return nxs, nys, tuple(nvx), tuple(nvy), out_pair, out_wall
+    mine = (code[:, None] == jnp.arange(N_CONTACTS, dtype=code.dtype))[..., None]
+    out = jnp.where(mine, jnp.stack([ni, ti], -1)[:, None, :], 0.0)
+    return nxs, nys, tuple(nvx), tuple(nvy), out
 
 
 def _apply(is_a, is_b, v, da, db):
@@ -144,7 +142,7 @@ def _normal(cfg: WorldConfig, code, xs, ys, exact: bool):
     return jnp.where(is_wall, wnx, pnx), jnp.where(is_wall, wny, pny), dx, dy
 
 
-def _setup(cfg: WorldConfig, code, px, py, vx, vy, inv_mass, pair_imp, wall_imp):
+def _setup(cfg: WorldConfig, code, px, py, vx, vy, inv_mass, imp):
     """InitializeVelocityConstraints for the one contact: inverse masses of A and B, their
     sum and its inverse (0 without a contact, so that nothing acts), the normal, the relative
     normal and tangent speed, the restitution bias and the warm-start impulses."""
@@ -160,10 +158,9 @@ def _setup(cfg: WorldConfig, code, px, py, vx, vy, inv_mass, pair_imp, wall_imp)
     vn = nx * dvx + ny * dvy
     vt = ny * dvx - nx * dvy  # t = (ny, -nx)
     bias = jnp.where(vn < -f32(cfg.velocity_threshold), -f32(cfg.restitution) * vn, 0.0)
-    which = [code == c for c in range(N_PAIRS + N_PUCKS * N_WALLS)]
-    imps = list(pair_imp) + [iw for row in wall_imp for iw in row]
-    ni0 = _pick(which, [i[0] for i in imps])
-    ti0 = _pick(which, [i[1] for i in imps])
+    row = jnp.take_along_axis(imp, jnp.clip(code, 0, N_CONTACTS - 1)[:, None, None], axis=1)
+    ni0 = jnp.where(has, row[:, 0, 0], 0.0)
+    ti0 = jnp.where(has, row[:, 0, 1], 0.0)
     return ma, mb, k_sum, nm, nx, ny, vn, vt, bias, ni0, ti0
 
 

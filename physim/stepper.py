@@ -32,8 +32,9 @@ class Soa(NamedTuple):
     py: tuple
     vx: tuple
     vy: tuple
-    pair_imp: tuple  # 6 x (normal, tangent)
-    wall_imp: tuple  # 4 x 4 x (normal, tangent)
+    imp: jax.Array  # [B, 22, 2]: (normal, tangent) warm-start impulse of each contact, in
+    #                 the solver's order (6 pairs, then 4 pucks x 4 walls); world-major so
+    #                 that gathering a world's row and picking its one contact are cheap
 
 
 class Params(NamedTuple):
@@ -53,9 +54,8 @@ def to_soa(s: PuckState) -> Soa:
         py=tuple(pos[:, k, 1] for k in range(N_PUCKS)),
         vx=tuple(vel[:, k, 0] for k in range(N_PUCKS)),
         vy=tuple(vel[:, k, 1] for k in range(N_PUCKS)),
-        pair_imp=tuple((s.pair_impulse[:, c, 0], s.pair_impulse[:, c, 1]) for c in range(N_PAIRS)),
-        wall_imp=tuple(tuple((s.wall_impulse[:, k, w, 0], s.wall_impulse[:, k, w, 1])
-                             for w in range(N_WALLS)) for k in range(N_PUCKS)),
+        imp=jnp.concatenate([s.pair_impulse,
+                             s.wall_impulse.reshape(-1, N_PUCKS * N_WALLS, 2)], 1),
     )
 
 
@@ -63,8 +63,8 @@ def from_soa(x: Soa) -> PuckState:
     """Soa -> PuckState with [B, 4, 2] fields."""
     pos = jnp.stack([jnp.stack(x.px, -1), jnp.stack(x.py, -1)], -1)
     vel = jnp.stack([jnp.stack(x.vx, -1), jnp.stack(x.vy, -1)], -1)
-    pair = jnp.stack([jnp.stack(p, -1) for p in x.pair_imp], -2)
-    wall = jnp.stack([jnp.stack([jnp.stack(iw, -1) for iw in row], -2) for row in x.wall_imp], -3)
+    pair = x.imp[:, :N_PAIRS]
+    wall = x.imp[:, N_PAIRS:].reshape(-1, N_PUCKS, N_WALLS, 2)
     return PuckState(pos=pos, vel=vel, pair_impulse=pair, wall_impulse=wall)
 
 
@@ -112,11 +112,15 @@ def frame(cfg: WorldConfig, x: Soa, prm: Params, obj, cursor_x, cursor_y) -> Soa
     # solved on the whole batch by elementwise arithmetic (physim.one_contact); the few with
     # several are gathered into small buffers for the general solver (physim.compaction).
     with jax.named_scope("one_contact"):
-        base = one_contact.solve_one(cfg, code, px, py, vx2, vy2, inv_m, x.pair_imp,
-                                     x.wall_imp, functools.partial(_integrate, cfg))
+        base = one_contact.solve_one(cfg, code, px, py, vx2, vy2, inv_m, x.imp,
+                                     functools.partial(_integrate, cfg))
 
     def solve(ops, valid):
-        px, py, vx2, vy2, inv_m, pair_imp, wall_imp = ops
+        px, py, vx2, vy2, inv_m, imp = ops
+        pair_imp = tuple((imp[:, c, 0], imp[:, c, 1]) for c in range(N_PAIRS))
+        wall_imp = tuple(tuple((imp[:, N_PAIRS + k * N_WALLS + w, 0],
+                                imp[:, N_PAIRS + k * N_WALLS + w, 1]) for w in range(N_WALLS))
+                         for k in range(N_PUCKS))
         pair_touch, wall_touch = C.touching(cfg, px, py)
         pair_touch = [t & valid for t in pair_touch]
         wall_touch = [[t & valid for t in row] for row in wall_touch]
@@ -127,21 +131,18 @@ def frame(cfg: WorldConfig, x: Soa, prm: Params, obj, cursor_x, cursor_y) -> Soa
         nx, ny, nvx, nvy = _integrate(cfg, px, py, vx, vy)
         nx, ny = C.solve_position(cfg, nx, ny, inv_m, pair_touch, wall_touch,
                                   cfg.position_iterations)
-        pair_imp = tuple((c.ni, c.ti) for c in cons[:N_PAIRS])
-        wc = cons[N_PAIRS:]
-        wall_imp = tuple(tuple((wc[k * N_WALLS + w].ni, wc[k * N_WALLS + w].ti)
-                               for w in range(N_WALLS)) for k in range(N_PUCKS))
-        return nx, ny, nvx, nvy, pair_imp, wall_imp
+        imp = jnp.stack([jnp.stack([c.ni, c.ti], -1) for c in cons], 1)
+        return nx, ny, nvx, nvy, imp
 
-    ops = (px, py, tuple(vx2), tuple(vy2), inv_m, x.pair_imp, x.wall_imp)
+    ops = (px, py, tuple(vx2), tuple(vy2), inv_m, x.imp)
     with jax.named_scope("several_contacts"):
-        nx, ny, nvx, nvy, pair_imp, wall_imp = on_subset(code == one_contact.SEVERAL, solve,
+        nx, ny, nvx, nvy, imp = on_subset(code == one_contact.SEVERAL, solve,
                                                          ops, base,
                                                          cap=_multi_cap(px[0].shape[0]))
     # 6. time of impact against the walls
     with jax.named_scope("toi"):
         c1x, c1y, fvx, fvy = toi.solve_toi(cfg, px, py, nx, ny, nvx, nvy, inv_m)
-    return Soa(c1x, c1y, fvx, fvy, pair_imp, wall_imp)
+    return Soa(c1x, c1y, fvx, fvy, imp)
 
 
 def _multi_cap(n: int) -> int:
