@@ -60,11 +60,11 @@ def to_soa(s: PuckState) -> Soa:
 
 
 def from_soa(x: Soa) -> PuckState:
-    """Soa -> PuckState with [B, 4, 2] fields."""
+    """Soa -> PuckState with [..., B, 4, 2] fields (any leading axes, e.g. lax.map's blocks)."""
     pos = jnp.stack([jnp.stack(x.px, -1), jnp.stack(x.py, -1)], -1)
     vel = jnp.stack([jnp.stack(x.vx, -1), jnp.stack(x.vy, -1)], -1)
-    pair = x.imp[:, :N_PAIRS]
-    wall = x.imp[:, N_PAIRS:].reshape(-1, N_PUCKS, N_WALLS, 2)
+    pair = x.imp[..., :N_PAIRS, :]
+    wall = x.imp[..., N_PAIRS:, :].reshape(x.imp.shape[:-2] + (N_PUCKS, N_WALLS, 2))
     return PuckState(pos=pos, vel=vel, pair_impulse=pair, wall_impulse=wall)
 
 

@@ -1,5 +1,7 @@
 """The public physics API (SPEC section 7): shapes, batching, vmap, jit, bad input."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -45,6 +47,35 @@ def test_rollout_equals_repeated_steps_and_is_deterministic():
         np.testing.assert_allclose(np.asarray(s.pos), np.asarray(traj.pos[t]), atol=1e-6)
     again = physim.rollout(CFG, _state(), SC.masses, SC.forces, SC.obj, SC.path)
     np.testing.assert_array_equal(np.asarray(traj.pos), np.asarray(again.pos))
+
+
+def test_blocked_rollout_equals_one_block_with_the_same_final_impulses():
+    """rollout_flat in blocks of worlds (lax.map; the observer runs episode blocks) gives the
+    trajectory and the final warm-start impulses of one block, and of repeated steps."""
+    from physim.stepper import rollout_flat
+
+    sc = random_scenes(seed=11, n=7, n_frames=12)
+    s = physim.PuckState(pos=jnp.asarray(sc.pos, jnp.float32),
+                         vel=jnp.asarray(sc.vel, jnp.float32))
+    args = (s, jnp.asarray(sc.masses, jnp.float32), jnp.asarray(sc.forces, jnp.float32),
+            jnp.asarray(sc.obj, jnp.int32), jnp.asarray(sc.path, jnp.float32))
+    one_final, (one_pos, one_vel) = rollout_flat(CFG, *args)
+    blocked = dataclasses.replace(CFG, block_size=3)  # 7 worlds: 3 blocks of 3, one padded
+    final, (pos, vel) = rollout_flat(blocked, *args)
+    assert pos.shape == one_pos.shape == (12, 7, 4, 2)
+    np.testing.assert_allclose(np.asarray(pos), np.asarray(one_pos), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(vel), np.asarray(one_vel), atol=1e-5)
+    assert final.pair_impulse.shape == (7, 6, 2) and final.wall_impulse.shape == (7, 4, 4, 2)
+    stepped = s
+    for t in range(12):
+        stepped = physim.step(CFG, stepped, sc.masses, sc.forces, sc.obj, sc.path[:, t])
+    touching = float(jnp.abs(stepped.pair_impulse).sum() + jnp.abs(stepped.wall_impulse).sum())
+    assert touching > 0  # the scenes end with contacts, so the impulses are compared
+    for got in (final, one_final):
+        np.testing.assert_allclose(np.asarray(got.pair_impulse),
+                                   np.asarray(stepped.pair_impulse), atol=1e-5)
+        np.testing.assert_allclose(np.asarray(got.wall_impulse),
+                                   np.asarray(stepped.wall_impulse), atol=1e-5)
 
 
 def test_broadcasting_hypotheses_against_one_state():
