@@ -9,22 +9,30 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-_ROW = 128
+_ROW = 32
 
 
 def prefix_count(mask):
     """Inclusive running count of ``mask`` [N] as int32 [N].
 
     jnp.cumsum lowers to a log-depth scan of dozens of small XLA ops on CPU; counting within
-    rows of 128 and across rows with triangular matrices takes three, exact in float32 for
-    N < 2**24.
+    rows of 32 with a triangular matrix, and across rows by the same count of the row totals
+    (recursively), takes a few matrix products of about 32 N multiply-adds in all, exact in
+    float32 for N < 2**24.
     """
-    n = mask.shape[0]
+    return _running_sum(mask.astype(jnp.float32)).astype(jnp.int32)
+
+
+def _running_sum(x):
+    """Inclusive running sum of float32 [N] with integer values."""
+    n = x.shape[0]
     rows = -(-n // _ROW)
-    m = jnp.pad(mask.astype(jnp.float32), (0, rows * _ROW - n)).reshape(rows, _ROW)
+    m = jnp.pad(x, (0, rows * _ROW - n)).reshape(rows, _ROW)
     within = m @ jnp.triu(jnp.ones((_ROW, _ROW), jnp.float32))
-    before = within[:, -1] @ jnp.triu(jnp.ones((rows, rows), jnp.float32), 1)
-    return (within + before[:, None]).reshape(-1)[:n].astype(jnp.int32)
+    if rows > 1:
+        totals = within[:, -1]
+        within = within + (_running_sum(totals) - totals)[:, None]
+    return within.reshape(-1)[:n]
 
 
 # Up to this many worlds, a mask that needs more than one buffer of ``cap`` is solved on the

@@ -17,14 +17,23 @@ import jax.numpy as jnp
 def materialize(fn, *operands):
     """``fn(*operands)``, with each result computed once and stored.
 
-    A ``lax.cond`` with ``fn`` as both branches, on a predicate XLA cannot fold (the first
-    float operand's first element equals itself), so it is correct whichever branch runs.
-    Inside each branch XLA still fuses every result separately: give ``fn`` few results per
-    long chain. Under a user's ``jax.vmap`` the cond becomes a select of two equal values.
+    A ``lax.cond`` on a predicate that is always true but that XLA cannot fold (bit 0 set in
+    ``x | 1`` for an element x of the first operand); the other branch, never taken, returns
+    zeros, so that ``fn`` is compiled once. Inside the branch XLA still fuses every result
+    separately: give ``fn`` few results per long chain. Were XLA ever to fold the predicate,
+    the results would stay the same, only computed as if ``fn`` were inlined.
     """
-    leaves = [x for x in jax.tree_util.tree_leaves(operands)
-              if jnp.issubdtype(x.dtype, jnp.floating) and x.size]
+    leaves = [x for x in jax.tree_util.tree_leaves(operands) if x.size]
     if not leaves:
-        raise ValueError("materialize: needs a non-empty float operand")
+        raise ValueError("materialize: needs a non-empty operand")
     v = leaves[0].reshape(-1)[0]
-    return jax.lax.cond(v == v, fn, fn, *operands)
+    if v.dtype.itemsize == 4:
+        bits = jax.lax.bitcast_convert_type(v, jnp.int32)
+    else:
+        bits = v.astype(jnp.int32)
+    shapes = jax.eval_shape(fn, *operands)
+
+    def never(*_):
+        return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
+    return jax.lax.cond((bits | 1) != 0, fn, never, *operands)

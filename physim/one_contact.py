@@ -189,13 +189,10 @@ def _position_correction(cfg: WorldConfig, code, xs, ys, k_sum):
     A -= mA s and B += mB s. Each pass moves the bodies along the normal and the separation
     grows by (mA + mB) times its impulse; the island stops once it is >= -3 slop."""
     f32 = jnp.float32
-    slop, r = f32(cfg.linear_slop), f32(cfg.radius)
-    is_b = _roles(code)[1]
-    pnx, pny, dx, dy = _normal(cfg, code, xs, ys, exact=True)
-    bx, by = _pick(is_b, xs), _pick(is_b, ys)
-    wall_sep = _pick(_walls_of(code), [g[0] * bx + g[1] * by - g[2] for g in C.walls(cfg)])
-    sep = jnp.where(code >= N_PAIRS, (wall_sep - f32(cfg.polygon_radius)) - r,
-                    (dx * pnx + dy * pny - r) - r)
+    slop = f32(cfg.linear_slop)
+    # the separation and normal at the integrated positions, stored before the passes: each
+    # pass's division is a fusion of its own, which would otherwise recompute them
+    sep, pnx, pny = materialize(functools.partial(_separation, cfg), code, xs, ys)
     total = jnp.zeros_like(sep)
     done = code < 0
     for _ in range(cfg.position_iterations):
@@ -205,3 +202,17 @@ def _position_correction(cfg: WorldConfig, code, xs, ys, k_sum):
         done = done | (sep >= -3.0 * slop)
         sep = sep + k_sum * imp
     return total * pnx, total * pny
+
+
+def _separation(cfg: WorldConfig, code, xs, ys):
+    """The one contact's separation (b2PositionSolverManifold) and the position solver's
+    normal at positions xs, ys: (sep, nx, ny) [B]."""
+    f32 = jnp.float32
+    r = f32(cfg.radius)
+    is_b = _roles(code)[1]
+    pnx, pny, dx, dy = _normal(cfg, code, xs, ys, exact=True)
+    bx, by = _pick(is_b, xs), _pick(is_b, ys)
+    wall_sep = _pick(_walls_of(code), [g[0] * bx + g[1] * by - g[2] for g in C.walls(cfg)])
+    sep = jnp.where(code >= N_PAIRS, (wall_sep - f32(cfg.polygon_radius)) - r,
+                    (dx * pnx + dy * pny - r) - r)
+    return sep, pnx, pny

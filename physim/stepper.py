@@ -111,38 +111,50 @@ def frame(cfg: WorldConfig, x: Soa, prm: Params, obj, cursor_x, cursor_y) -> Soa
     # Worlds with no contact just integrate; those with exactly one (96% of the rest) are
     # solved on the whole batch by elementwise arithmetic (physim.one_contact); the few with
     # several are gathered into small buffers for the general solver (physim.compaction).
-    with jax.named_scope("one_contact"):
-        base = one_contact.solve_one(cfg, code, px, py, vx2, vy2, inv_m, x.imp,
-                                     functools.partial(_integrate, cfg))
+    # A batch where nothing touches (most frames of one observer episode) skips all that.
+    def contacts(code, px, py, vx2, vy2, inv_m, imp):
+        with jax.named_scope("one_contact"):
+            base = one_contact.solve_one(cfg, code, px, py, vx2, vy2, inv_m, imp,
+                                         functools.partial(_integrate, cfg))
+        with jax.named_scope("several_contacts"):
+            return on_subset(code == one_contact.SEVERAL, functools.partial(_solve_general, cfg),
+                             (px, py, vx2, vy2, inv_m, imp), base,
+                             cap=_multi_cap(px[0].shape[0]))
 
-    def solve(ops, valid):
-        px, py, vx2, vy2, inv_m, imp = ops
-        pair_imp = tuple((imp[:, c, 0], imp[:, c, 1]) for c in range(N_PAIRS))
-        wall_imp = tuple(tuple((imp[:, N_PAIRS + k * N_WALLS + w, 0],
-                                imp[:, N_PAIRS + k * N_WALLS + w, 1]) for w in range(N_WALLS))
-                         for k in range(N_PUCKS))
-        pair_touch, wall_touch = C.touching(cfg, px, py)
-        pair_touch = [t & valid for t in pair_touch]
-        wall_touch = [[t & valid for t in row] for row in wall_touch]
-        cons = C.build_contacts(cfg, px, py, vx2, vy2, inv_m, pair_touch, wall_touch,
-                                pair_imp, wall_imp)
-        vx, vy = C.warm_start(cons, vx2, vy2, inv_m)
-        vx, vy, cons = C.solve_velocity(cfg, cons, vx, vy, inv_m, cfg.velocity_iterations)
-        nx, ny, nvx, nvy = _integrate(cfg, px, py, vx, vy)
-        nx, ny = C.solve_position(cfg, nx, ny, inv_m, pair_touch, wall_touch,
-                                  cfg.position_iterations)
-        imp = jnp.stack([jnp.stack([c.ni, c.ti], -1) for c in cons], 1)
-        return nx, ny, nvx, nvy, imp
+    def no_contacts(code, px, py, vx2, vy2, inv_m, imp):
+        return _integrate(cfg, px, py, vx2, vy2) + (jnp.zeros_like(imp),)
 
-    ops = (px, py, tuple(vx2), tuple(vy2), inv_m, x.imp)
-    with jax.named_scope("several_contacts"):
-        nx, ny, nvx, nvy, imp = on_subset(code == one_contact.SEVERAL, solve,
-                                                         ops, base,
-                                                         cap=_multi_cap(px[0].shape[0]))
+    nx, ny, nvx, nvy, imp = jax.lax.cond(jnp.any(code != one_contact.NONE), contacts,
+                                         no_contacts, code, px, py, vx2, vy2, inv_m, x.imp)
     # 6. time of impact against the walls
     with jax.named_scope("toi"):
         c1x, c1y, fvx, fvy = toi.solve_toi(cfg, px, py, nx, ny, nvx, nvy, inv_m)
     return Soa(c1x, c1y, fvx, fvy, imp)
+
+
+def _solve_general(cfg: WorldConfig, ops, valid):
+    """Box2D's steps 3 to 5 for any set of contacts (physim.contacts), on gathered worlds.
+
+    ops: (px, py, vx, vy, inv_mass) tuples of 4 [N] and the impulses [N, 22, 2]; valid: bool
+    [N], which entries are real. Returns (px, py, vx, vy, impulses) in the same layout.
+    """
+    px, py, vx2, vy2, inv_m, imp = ops
+    pair_imp = tuple((imp[:, c, 0], imp[:, c, 1]) for c in range(N_PAIRS))
+    wall_imp = tuple(tuple((imp[:, N_PAIRS + k * N_WALLS + w, 0],
+                            imp[:, N_PAIRS + k * N_WALLS + w, 1]) for w in range(N_WALLS))
+                     for k in range(N_PUCKS))
+    pair_touch, wall_touch = C.touching(cfg, px, py)
+    pair_touch = [t & valid for t in pair_touch]
+    wall_touch = [[t & valid for t in row] for row in wall_touch]
+    cons = C.build_contacts(cfg, px, py, vx2, vy2, inv_m, pair_touch, wall_touch,
+                            pair_imp, wall_imp)
+    vx, vy = C.warm_start(cons, vx2, vy2, inv_m)
+    vx, vy, cons = C.solve_velocity(cfg, cons, vx, vy, inv_m, cfg.velocity_iterations)
+    nx, ny, nvx, nvy = _integrate(cfg, px, py, vx, vy)
+    nx, ny = C.solve_position(cfg, nx, ny, inv_m, pair_touch, wall_touch,
+                              cfg.position_iterations)
+    imp = jnp.stack([jnp.stack([c.ni, c.ti], -1) for c in cons], 1)
+    return nx, ny, nvx, nvy, imp
 
 
 def _multi_cap(n: int) -> int:

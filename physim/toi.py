@@ -23,6 +23,7 @@ from physim.compaction import DENSE_MAX, on_subset
 from physim.config import WorldConfig
 from physim.contacts import Contact, solve_contact, walls
 from physim.forces import EPS
+from physim.materialize import materialize
 from physim.state import N_PUCKS, N_WALLS
 
 _ROOT_STEPS = 6  # bisection / secant alternations; the secant lands within tolerance at once
@@ -146,22 +147,26 @@ def solve_event(cfg: WorldConfig, event, alpha, wall, c0x, c0y, c1x, c1y, vx, vy
     x, y, _, _ = jax.lax.while_loop(pos_cond, masked_iter,
                                     (x, y, ~event, jnp.int32(0)))
 
-    # Velocity constraints at the solved position: restitution, no warm start.
+    # Velocity constraints at the solved position: restitution, no warm start. Stored once
+    # (physim.materialize): every later output would otherwise repeat the 8 x 5 solves.
+    def velocity(x, vx, vy, island, inv_mass):
+        thr = jnp.float32(cfg.velocity_threshold)
+        rest = jnp.float32(cfg.restitution)
+        cons = []
+        for act, nx, ny, _ in island:
+            vrel = nx * vx + ny * vy
+            bias = jnp.where(vrel < -thr, -rest * vrel, 0.0)
+            nm = jnp.where(act, 1.0 / inv_mass, 0.0)
+            zero = jnp.zeros_like(x)
+            cons.append(Contact(None, 0, None, act, jnp.broadcast_to(nx, x.shape),
+                                jnp.broadcast_to(ny, x.shape), nm, bias, zero, zero))
+        lvx, lvy = [vx], [vy]  # one body: the puck, as index 0 of the solver's body lists
+        for _ in range(cfg.velocity_iterations):
+            cons = [solve_contact(cfg, c, lvx, lvy, [inv_mass]) for c in cons]
+        return lvx[0], lvy[0]
+
     vx0, vy0 = vx, vy
-    thr = jnp.float32(cfg.velocity_threshold)
-    rest = jnp.float32(cfg.restitution)
-    cons = []
-    for act, nx, ny, _ in island:
-        vrel = nx * vx + ny * vy
-        bias = jnp.where(vrel < -thr, -rest * vrel, 0.0)
-        nm = jnp.where(act, 1.0 / inv_mass, 0.0)
-        zero = jnp.zeros_like(x)
-        cons.append(Contact(None, 0, None, act, jnp.broadcast_to(nx, x.shape),
-                            jnp.broadcast_to(ny, x.shape), nm, bias, zero, zero))
-    lvx, lvy = [vx], [vy]  # one body: the puck, as index 0 of the solver's body lists
-    for _ in range(cfg.velocity_iterations):
-        cons = [solve_contact(cfg, c, lvx, lvy, [inv_mass]) for c in cons]
-    vx, vy = lvx[0], lvy[0]
+    vx, vy = materialize(velocity, x, vx, vy, island, inv_mass)
 
     # Integrate the rest of the frame, with Box2D's travel cap.
     h = (1.0 - alpha) * jnp.float32(cfg.dt)
