@@ -23,17 +23,23 @@ def materialize(fn, *operands):
     separately: give ``fn`` few results per long chain. Were XLA ever to fold the predicate,
     the results would stay the same, only computed as if ``fn`` were inlined.
     """
-    leaves = [x for x in jax.tree_util.tree_leaves(operands) if x.size]
-    if not leaves:
+    if not any(x.size for x in jax.tree_util.tree_leaves(operands)):
         raise ValueError("materialize: needs a non-empty operand")
-    v = leaves[0].reshape(-1)[0]
-    if v.dtype.itemsize == 4:
-        bits = jax.lax.bitcast_convert_type(v, jnp.int32)
-    else:
-        bits = v.astype(jnp.int32)
+    bits = _witness_bits(operands)
     shapes = jax.eval_shape(fn, *operands)
 
-    def never(*_):
-        return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+    def never(*ops):
+        # zeros made from an operand, so that they vary over a shard_map axis as it does
+        zero = _witness_bits(ops) & 0
+        return jax.tree_util.tree_map(
+            lambda s: jnp.broadcast_to(zero.astype(s.dtype), s.shape), shapes)
 
     return jax.lax.cond((bits | 1) != 0, fn, never, *operands)
+
+
+def _witness_bits(operands):
+    """The first element of the first non-empty operand as int32 bits."""
+    v = next(x for x in jax.tree_util.tree_leaves(operands) if x.size).reshape(-1)[0]
+    if v.dtype.itemsize == 4:
+        return jax.lax.bitcast_convert_type(v, jnp.int32)
+    return v.astype(jnp.int32)

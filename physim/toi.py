@@ -26,7 +26,10 @@ from physim.forces import EPS
 from physim.materialize import materialize
 from physim.state import N_PUCKS, N_WALLS
 
-_ROOT_STEPS = 6  # bisection / secant alternations; the secant lands within tolerance at once
+# Bisection, then the secant rule. The separation is linear in t, so the secant lands within
+# the tolerance at once (Box2D stops there too); more steps never changed a result, bit for
+# bit, on 1,500 random scenes and the benchmark workload, and cost 8% of a frame.
+_ROOT_STEPS = 2
 
 
 def _targets(cfg: WorldConfig):
