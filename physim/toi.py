@@ -42,7 +42,11 @@ def _targets(cfg: WorldConfig):
 
 def wall_toi(cfg: WorldConfig, w: int, c0x, c0y, c1x, c1y):
     """b2TimeOfImpact of a puck sweeping c0 -> c1 against wall w: (touching bool, t in [0, 1])."""
-    nx, ny, off = walls(cfg)[w]
+    return _face_toi(cfg, *walls(cfg)[w], c0x, c0y, c1x, c1y)
+
+
+def _face_toi(cfg: WorldConfig, nx, ny, off, c0x, c0y, c1x, c1y):
+    """wall_toi against the face n . p = off (constants, or one face per puck as [N])."""
     target, tol = _targets(cfg)
     target = jnp.float32(target)
     tol = jnp.float32(tol)
@@ -80,12 +84,42 @@ def wall_toi(cfg: WorldConfig, w: int, c0x, c0y, c1x, c1y):
     return touching, jnp.where(touch0, 0.0, t_root)
 
 
+def one_wall_per_axis(cfg: WorldConfig) -> bool:
+    """Whether a frame's sweep can come near at most one of two opposite walls.
+
+    A sweep is at most the travel cap plus the position solver's corrections long; if that
+    is shorter than the arena between the two faces less the TOI reach at both, only the
+    wall on the side of the sweep's midpoint can have an event.
+    """
+    target, tol = _targets(cfg)
+    length = cfg.max_translation + cfg.position_iterations * cfg.max_linear_correction
+    lo_x, hi_x, lo_y, hi_y = cfg.interior
+    return length < min(hi_x - lo_x, hi_y - lo_y) - 2.0 * float(target + tol)
+
+
 def earliest_event(cfg: WorldConfig, c0x, c0y, c1x, c1y, alpha0):
-    """The earliest wall event of each puck: (event bool [N], alpha [N], wall int32 [N])."""
+    """The earliest wall event of each puck: (event bool [N], alpha [N], wall int32 [N]).
+
+    Walls are tried in order (bottom, top, left, right; the first of equal times wins). When
+    ``one_wall_per_axis`` holds, only the one bottom-or-top and the one left-or-right wall
+    on the side of the sweep's midpoint are solved, in that order, which gives the same.
+    """
+    geo = walls(cfg)
+    if one_wall_per_axis(cfg):
+        lo_x, hi_x, lo_y, hi_y = cfg.interior
+        cands = []
+        for low, mid2, c0, c1 in ((0, lo_y + hi_y, c0y, c1y), (2, lo_x + hi_x, c0x, c1x)):
+            first = c0 + c1 < jnp.float32(mid2)
+            pick = lambda i: jnp.where(first, jnp.float32(geo[low][i]),  # noqa: E731
+                                       jnp.float32(geo[low + 1][i]))
+            cands.append((jnp.where(first, low, low + 1).astype(jnp.int32),
+                          (pick(0), pick(1), pick(2))))
+    else:
+        cands = [(jnp.int32(w), geo[w]) for w in range(N_WALLS)]
     best = jnp.ones_like(c0x)
     wall = jnp.zeros(c0x.shape, jnp.int32)
-    for w in range(N_WALLS):
-        touching, t = wall_toi(cfg, w, c0x, c0y, c1x, c1y)
+    for w, face in cands:
+        touching, t = _face_toi(cfg, *face, c0x, c0y, c1x, c1y)
         alpha = jnp.where(touching, jnp.minimum(alpha0 + (1.0 - alpha0) * t, 1.0), 1.0)
         better = alpha < best
         best = jnp.where(better, alpha, best)
