@@ -19,8 +19,8 @@ from physim import one_contact, toi
 from physim.batching import STATE_TRAILING, flatten_batch, self_batching
 from physim.compaction import DENSE_MAX, on_subset
 from physim.config import WorldConfig
-from physim.materialize import materialize
 from physim.forces import cursor_impulse, pair_forces
+from physim.materialize import materialize
 from physim.state import N_PAIRS, N_PUCKS, N_WALLS, PAIRS, PuckState
 from physim.validation import check_inputs
 
