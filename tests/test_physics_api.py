@@ -59,9 +59,9 @@ def test_blocked_rollout_equals_one_block_with_the_same_final_impulses():
                          vel=jnp.asarray(sc.vel, jnp.float32))
     args = (s, jnp.asarray(sc.masses, jnp.float32), jnp.asarray(sc.forces, jnp.float32),
             jnp.asarray(sc.obj, jnp.int32), jnp.asarray(sc.path, jnp.float32))
-    one_final, (one_pos, one_vel) = rollout_flat(CFG, *args)
+    one_final, (one_pos, one_vel) = jax.jit(lambda *a: rollout_flat(CFG, *a))(*args)
     blocked = dataclasses.replace(CFG, block_size=3)  # 7 worlds: 3 blocks of 3, one padded
-    final, (pos, vel) = rollout_flat(blocked, *args)
+    final, (pos, vel) = jax.jit(lambda *a: rollout_flat(blocked, *a))(*args)
     assert pos.shape == one_pos.shape == (12, 7, 4, 2)
     np.testing.assert_allclose(np.asarray(pos), np.asarray(one_pos), atol=1e-6)
     np.testing.assert_allclose(np.asarray(vel), np.asarray(one_vel), atol=1e-5)
