@@ -6,33 +6,47 @@ done on dense buffers of the few worlds that need it, then scattered back.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-_ROW = 32
+_WORD = 32
 
 
-def prefix_count(mask):
-    """Inclusive running count of ``mask`` [N] as int32 [N].
+def masked_indices(mask, cap: int):
+    """The positions of ``mask``'s set entries, ``cap`` at a time: returns (count, take),
+    where take(start) is int32 [cap], the positions of set entries start .. start + cap - 1
+    (in a fixed order, each once), N past the last one.
 
-    jnp.cumsum lowers to a log-depth scan of dozens of small XLA ops on CPU; counting within
-    rows of 32 with a triangular matrix, and across rows by the same count of the row totals
-    (recursively), takes a few matrix products of about 32 N multiply-adds in all, exact in
-    float32 for N < 2**24.
+    The mask [N] is packed into W = N / 32 words, word w holding entries w, w + W, w + 2W,
+    ... (so that packing is elementwise over words: a reduction along the minor axis does
+    not vectorise on CPU). A slot finds its word by a binary search over the words' running
+    counts and its bit by counting the word's lower bits. The only whole-batch work is the
+    packing; the rest runs on W words and ``cap`` slots. A running count over all N entries
+    and a scatter of N positions, the usual way, cost several percent of a frame on CPU.
     """
-    return _running_sum(mask.astype(jnp.float32)).astype(jnp.int32)
+    n = mask.shape[0]
+    words = -(-n // _WORD)
+    m = jnp.pad(mask, (0, words * _WORD - n)).reshape(_WORD, words)
+    packed = functools.reduce(jnp.bitwise_or, [
+        jnp.where(m[j], jnp.uint32(1 << j), jnp.uint32(0)) for j in range(_WORD)])  # [W]
+    per_word = jax.lax.population_count(packed).astype(jnp.int32)
+    upto = jnp.cumsum(per_word)  # inclusive running count, [W]
+    count = upto[-1]
+    low = jnp.asarray(np.array([(2 << p) - 1 for p in range(_WORD)], np.uint64).astype(np.uint32))
 
+    def take(start):
+        slot = start + jnp.arange(cap, dtype=jnp.int32)
+        w = jnp.clip(jnp.searchsorted(upto, slot, side="right", method="scan_unrolled"),
+                     0, words - 1).astype(jnp.int32)
+        k = slot - (upto[w] - per_word[w])  # the slot is the k-th set bit of its word
+        below = jax.lax.population_count(packed[w][:, None] & low[None, :]).astype(jnp.int32)
+        bit = jnp.sum((below <= k[:, None]).astype(jnp.int32), axis=1)
+        return jnp.where(slot < count, bit * words + w, n).astype(jnp.int32)
 
-def _running_sum(x):
-    """Inclusive running sum of float32 [N] with integer values."""
-    n = x.shape[0]
-    rows = -(-n // _ROW)
-    m = jnp.pad(x, (0, rows * _ROW - n)).reshape(rows, _ROW)
-    within = m @ jnp.triu(jnp.ones((_ROW, _ROW), jnp.float32))
-    if rows > 1:
-        totals = within[:, -1]
-        within = within + (_running_sum(totals) - totals)[:, None]
-    return within.reshape(-1)[:n]
+    return count, take
 
 
 # Up to this many worlds, a mask that needs more than one buffer of ``cap`` is solved on the
@@ -70,9 +84,7 @@ def _gathered(mask, fn, ops, out, cap: int):
     """One buffer of ``cap`` worlds (count(mask) <= cap): gather, fn, scatter."""
     n = mask.shape[0]
     tmap = jax.tree_util.tree_map
-    slot = jnp.where(mask, prefix_count(mask) - 1, cap)
-    idx = jnp.full((cap + 1,), n, jnp.int32).at[slot].set(
-        jnp.arange(n, dtype=jnp.int32), mode="drop")[:cap]
+    idx = masked_indices(mask, cap)[1](jnp.int32(0))
     sub = tmap(lambda a: jnp.take(a, idx, axis=0, mode="clip"), ops)
     res = fn(sub, idx < n)
     return tmap(lambda o, r: o.at[idx].set(r, mode="drop"), out, res)
@@ -95,16 +107,22 @@ def _on_subset_loop(mask, fn, ops, out, cap: int):
     """
     n = mask.shape[0]
     tmap = jax.tree_util.tree_map
-    count = jnp.sum(mask.astype(jnp.int32))
-    slot = jnp.where(mask, prefix_count(mask) - 1, n + cap)
-    order = jnp.full((n + cap,), n, jnp.int32).at[slot].set(
-        jnp.arange(n, dtype=jnp.int32), mode="drop")
+    count, take = masked_indices(mask, cap)
+    # An input that is also an initial output (the same array) is read from the loop's
+    # own copy of that output: each world is gathered once and scattered once, so its
+    # entries there are still the inputs when they are read, and XLA need not copy the
+    # input aside before the loop starts updating it in place.
+    op_leaves, op_tree = jax.tree_util.tree_flatten(ops)
+    out_leaves, out_tree = jax.tree_util.tree_flatten(out)
+    alias = [next((i for i, o in enumerate(out_leaves) if o is a), None) for a in op_leaves]
 
     def body(carry):
         k, out = carry
-        idx = jax.lax.dynamic_slice(order, (k * cap,), (cap,))
-        sub = tmap(lambda a: jnp.take(a, idx, axis=0, mode="clip"), ops)
-        res = fn(sub, idx < n)
+        idx = take(k * cap)
+        cur = jax.tree_util.tree_leaves(out)
+        src = [a if i is None else cur[i] for a, i in zip(op_leaves, alias)]
+        sub = [jnp.take(a, idx, axis=0, mode="clip") for a in src]
+        res = fn(jax.tree_util.tree_unflatten(op_tree, sub), idx < n)
         return k + 1, tmap(lambda o, r: o.at[idx].set(r, mode="drop"), out, res)
 
     _, out = jax.lax.while_loop(lambda c: c[0] * cap < count, body, (jnp.int32(0), out))

@@ -1,0 +1,31 @@
+"""physim.compaction: the positions of a mask's set entries, a buffer at a time."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from physim.compaction import masked_indices
+
+
+@pytest.mark.parametrize("n", [1, 31, 33, 1025, 32800])
+@pytest.mark.parametrize("density", [0.0, 0.02, 0.5, 1.0])
+def test_masked_indices_gives_each_set_entry_once_then_n(n, density):
+    cap = 64
+    mask = np.random.default_rng(n).uniform(size=n) < density
+
+    @jax.jit
+    def buffers(m):
+        count, take = masked_indices(m, cap)
+        return count, jnp.stack([take(jnp.int32(k * cap)) for k in range(3)])
+
+    count, got = buffers(jnp.asarray(mask))
+    got = np.asarray(got).reshape(-1)
+    want = np.flatnonzero(mask)
+    assert int(count) == len(want)
+    real = got[got < n]
+    assert len(real) == min(len(want), 3 * cap)  # the first 3 buffers, no slot left empty
+    assert len(np.unique(real)) == len(real) and mask[real].all()
+    assert (got[len(real):] == n).all()  # then only the end marker
+    if len(want) <= 3 * cap:
+        assert set(real) == set(want)
