@@ -15,11 +15,13 @@ another puck's later TOI with the same wall in the same frame; we treat pucks in
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from physim.compaction import DENSE_MAX, on_subset
+from physim.compaction import DENSE_MAX, masked_indices, on_subset
 from physim.config import WorldConfig
 from physim.contacts import Contact, solve_contact, walls
 from physim.forces import EPS
@@ -247,29 +249,71 @@ def solve_toi(cfg: WorldConfig, c0x, c0y, c1x, c1y, vx, vy, inv_mass):
     """The whole TOI pass for pucks sweeping c0 -> c1: returns (c1x, c1y, vx, vy).
 
     Every argument is a tuple of 4 [B] arrays (one per puck), and so is every result. Only
-    pucks that start or end the frame near a wall can have an event, and they are few: the
-    worlds holding one are gathered into buffers of B / 64 (at least 8) worlds, their pucks
-    solved there as one flat batch and scattered back (``physim.compaction``).
+    pucks that start or end the frame near a wall can have an event, and they are few
+    (about 2% of the pucks in the benchmark's workload): in a large batch they are gathered
+    into flat buffers of B / 32 (at least 8) pucks, solved there and scattered back; in a
+    small one (B <= ``DENSE_MAX``, one observer episode) the worlds holding one are
+    gathered, in a buffer of B / 4 worlds (``physim.compaction``).
     """
     target, tol = _targets(cfg)
-    near = jnp.zeros(c0x[0].shape, bool)
+    near = []
     for k in range(N_PUCKS):
+        m = jnp.zeros(c0x[0].shape, bool)
         for nx, ny, off in walls(cfg):
             s = jnp.minimum(nx * c0x[k] + ny * c0y[k], nx * c1x[k] + ny * c1y[k]) - off
-            near = near | (s < target + tol)
-    mid_x = jnp.float32(0.5 * (cfg.interior[0] + cfg.interior[1]))
-    mid_y = jnp.float32(0.5 * (cfg.interior[2] + cfg.interior[3]))
+            m = m | (s < target + tol)
+        near.append(m)
+    ops = (c0x, c0y, c1x, c1y, vx, vy, inv_mass)
+    n = c0x[0].shape[0]
+    if n > DENSE_MAX:
+        return _on_pucks(cfg, near, ops, (c1x, c1y, vx, vy), cap=max(8, n // 32))
 
     def fn(ops, valid):
         flat = [jnp.concatenate(a) for a in ops]
-        c0x, c0y, c1x, c1y, vx, vy, im = flat
-        valid = jnp.concatenate([valid] * N_PUCKS)
-        # a padding slot sweeps through the middle of the arena: it never meets a wall
-        c0x, c1x = jnp.where(valid, c0x, mid_x), jnp.where(valid, c1x, mid_x)
-        c0y, c1y = jnp.where(valid, c0y, mid_y), jnp.where(valid, c1y, mid_y)
-        out = _events(cfg, c0x, c0y, c1x, c1y, vx, vy, im)
+        out = _padded_events(cfg, *flat, jnp.concatenate([valid] * N_PUCKS))
         return tuple(tuple(jnp.split(a, N_PUCKS)) for a in out)
 
-    n = c0x[0].shape[0]
-    return on_subset(near, fn, (c0x, c0y, c1x, c1y, vx, vy, inv_mass), (c1x, c1y, vx, vy),
-                     cap=max(8, n // 4 if n <= DENSE_MAX else n // 64))
+    any_near = functools.reduce(jnp.logical_or, near)
+    return on_subset(any_near, fn, ops, (c1x, c1y, vx, vy), cap=max(8, n // 4))
+
+
+def _padded_events(cfg: WorldConfig, c0x, c0y, c1x, c1y, vx, vy, inv_mass, valid):
+    """``_events`` on flat [N] pucks of which ``valid`` are real: a padding slot sweeps
+    through the middle of the arena, where it never meets a wall."""
+    mid_x = jnp.float32(0.5 * (cfg.interior[0] + cfg.interior[1]))
+    mid_y = jnp.float32(0.5 * (cfg.interior[2] + cfg.interior[3]))
+    c0x, c1x = jnp.where(valid, c0x, mid_x), jnp.where(valid, c1x, mid_x)
+    c0y, c1y = jnp.where(valid, c0y, mid_y), jnp.where(valid, c1y, mid_y)
+    return _events(cfg, c0x, c0y, c1x, c1y, vx, vy, inv_mass)
+
+
+def _on_pucks(cfg: WorldConfig, near, ops, out, cap: int):
+    """The events of the pucks where ``near`` (4 x bool [B]), ``cap`` pucks at a time.
+
+    ops and out: tuples of per-puck 4-tuples of [B] arrays. A slot of the flat buffer is
+    puck p of world w (flat index p B + w); each op is gathered from the puck's own array
+    and each result scattered back to it, so no whole-batch array is concatenated or
+    split. An op that is also an output is read from the loop's copy of it, as in
+    ``physim.compaction``.
+    """
+    n = near[0].shape[0]
+    count, take = masked_indices(jnp.concatenate(near), cap)
+    alias = [next((i for i, o in enumerate(out) if o is a), None) for a in ops]
+
+    def gather(arrays, puck, world):
+        got = [jnp.take(a, world, mode="clip") for a in arrays]
+        return functools.reduce(lambda acc, p: jnp.where(puck == p, got[p], acc),
+                                range(1, N_PUCKS), got[0])
+
+    def body(carry):
+        k, cur = carry
+        flat = take(k * cap)  # int32 [cap], N_PUCKS * n past the last one
+        puck, world = flat // n, flat % n
+        src = [a if i is None else cur[i] for a, i in zip(ops, alias)]
+        res = _padded_events(cfg, *[gather(a, puck, world) for a in src], flat < N_PUCKS * n)
+        new = tuple(tuple(o[p].at[jnp.where(puck == p, world, n)].set(r, mode="drop")
+                          for p in range(N_PUCKS)) for o, r in zip(cur, res))
+        return k + 1, new
+
+    _, out = jax.lax.while_loop(lambda c: c[0] * cap < count, body, (jnp.int32(0), out))
+    return out
