@@ -29,6 +29,8 @@ def masked_indices(mask, cap: int):
     """
     n = mask.shape[0]
     words = -(-n // _WORD)
+    if words == 0:
+        return jnp.int32(0), lambda start: jnp.full((cap,), n, jnp.int32)
     m = jnp.pad(mask, (0, words * _WORD - n)).reshape(_WORD, words)
     packed = functools.reduce(jnp.bitwise_or, [
         jnp.where(m[j], jnp.uint32(1 << j), jnp.uint32(0)) for j in range(_WORD)])  # [W]
@@ -39,7 +41,7 @@ def masked_indices(mask, cap: int):
 
     def take(start):
         slot = start + jnp.arange(cap, dtype=jnp.int32)
-        w = jnp.clip(jnp.searchsorted(upto, slot, side="right", method="scan_unrolled"),
+        w = jnp.clip(jnp.searchsorted(upto, slot, side="right"),
                      0, words - 1).astype(jnp.int32)
         k = slot - (upto[w] - per_word[w])  # the slot is the k-th set bit of its word
         below = jax.lax.population_count(packed[w][:, None] & low[None, :]).astype(jnp.int32)

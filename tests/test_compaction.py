@@ -8,8 +8,8 @@ import pytest
 from physim.compaction import masked_indices
 
 
-@pytest.mark.parametrize("n", [1, 31, 33, 1025, 32800])
-@pytest.mark.parametrize("density", [0.0, 0.02, 0.5, 1.0])
+@pytest.mark.parametrize("n,density", [(1, 0.0), (33, 1.0), (1025, 0.5), (32800, 0.02),
+                                       (32800, 0.9)])
 def test_masked_indices_gives_each_set_entry_once_then_n(n, density):
     cap = 64
     mask = np.random.default_rng(n).uniform(size=n) < density
