@@ -115,7 +115,7 @@ def _on_subset_loop(mask, fn, ops, out, cap: int):
     # entries there are still the inputs when they are read, and XLA need not copy the
     # input aside before the loop starts updating it in place.
     op_leaves, op_tree = jax.tree_util.tree_flatten(ops)
-    out_leaves, out_tree = jax.tree_util.tree_flatten(out)
+    out_leaves = jax.tree_util.tree_leaves(out)
     alias = [next((i for i, o in enumerate(out_leaves) if o is a), None) for a in op_leaves]
 
     def body(carry):
