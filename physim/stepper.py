@@ -159,8 +159,9 @@ def _solve_general(cfg: WorldConfig, ops, valid):
 
 def _multi_cap(n: int) -> int:
     """Slots of the general solver's buffer for n worlds: the worlds with several contacts
-    are about 1% of a large batch; a small one (one observer episode) collides together."""
-    return max(8, n // 4 if n <= DENSE_MAX else n // 64)
+    are about 0.8% of a large batch (B / 128 slots; B / 64 and B / 256 were 1-5% slower in
+    paired runs); a small one (one observer episode) collides together."""
+    return max(8, n // 4 if n <= DENSE_MAX else n // 128)
 
 
 def _integrate(cfg: WorldConfig, px, py, vx, vy):
