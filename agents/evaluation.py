@@ -20,7 +20,7 @@ import numpy as np
 from agents import exploration
 from physim.actions import action_object
 from physim.env import MAX_ACTIONS
-from physim.state import N_PUCKS
+from physim.physics.state import N_PUCKS
 
 
 class Policy(NamedTuple):

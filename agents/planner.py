@@ -93,8 +93,8 @@ from agents import sharding
 from agents.evaluation import Policy
 from physim import observer as O
 from physim.actions import N_ACTIONS, decode_action
-from physim.config import WorldConfig
-from physim.state import N_PUCKS, PuckState
+from physim.physics.config import WorldConfig
+from physim.physics.state import N_PUCKS, PuckState
 
 TRUTH_MODES = ("top", "sample")
 

@@ -43,7 +43,7 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
-from physim.parallel import AXIS, world_mesh
+from physim.physics.parallel import AXIS, world_mesh
 
 LAYOUTS = ("envs", "seeds")
 # Carry fields whose leaves carry the parallel-episode axis E (first, after a seed axis)

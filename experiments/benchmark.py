@@ -3,13 +3,13 @@
 The workload: E episodes, each one observed start state (a reference training condition) and
 one random action (a controlled puck and its 40-frame cursor path), simulated under all 1,024
 reference hypotheses. A world-step is one frame of one world. pybox2d runs the same scenes
-with the same force and control semantics (``physim.box2d_reference``), one world at a time:
+with the same force and control semantics (``physim.physics.box2d_reference``), one world at a time:
 "fresh" builds a new world per rollout, as the paper's code did; "bare" only steps one world.
 
     python -m experiments.benchmark [--episodes 1 8 32] [--repeats 5] [--box2d-rollouts 200]
                                     [--host-devices 2]
 
-physim runs data-parallel over all local devices (``physim.parallel``). On a CPU, JAX sees
+physim runs data-parallel over all local devices (``physim.physics.parallel``). On a CPU, JAX sees
 one device unless XLA is told to split the host: the benchmark measures that setting too,
 in a child process started with ``XLA_FLAGS=--xla_force_host_platform_device_count=N``.
 It also times the environment (``physim.env``): one step's latency at E = 1 and the
@@ -32,11 +32,11 @@ import jax.numpy as jnp
 import numpy as np
 
 import physim
-from physim.box2d_reference import Box2DWorld, box2d_rollout
+from physim.physics.box2d_reference import Box2DWorld, box2d_rollout
 from physim.conditions import draw_reference
 from physim.scenes import _paths
-from physim.state import PuckState
-from physim.parallel import rollout_sharded
+from physim.physics.state import PuckState
+from physim.physics.parallel import rollout_sharded
 
 T = 40
 

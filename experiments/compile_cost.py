@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import physim
 from experiments.benchmark import workload
 from physim.env import PhysimEnv
-from physim.parallel import rollout_sharded
+from physim.physics.parallel import rollout_sharded
 
 
 def _median_s(fn, repeats: int) -> float:

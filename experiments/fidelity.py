@@ -17,7 +17,7 @@ import numpy as np
 from tqdm import tqdm
 
 import physim
-from physim.box2d_reference import box2d_rollout
+from physim.physics.box2d_reference import box2d_rollout
 from physim.scenes import random_scenes, spread_scenes
 
 

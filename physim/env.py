@@ -56,9 +56,9 @@ from flax import struct
 from physim import observer as O
 from physim.actions import N_ACTIONS, decode_action, validate_action
 from physim.conditions import SPLITS, ConditionSet, draw_reference, make_condition_set
-from physim.config import WorldConfig
+from physim.physics.config import WorldConfig
 from physim.hypotheses import HypothesisSpace
-from physim.state import N_PUCKS, PuckState
+from physim.physics.state import N_PUCKS, PuckState
 
 MAX_ACTIONS = 24
 """An episode ends after at most this many actions (SPEC section 4)."""

@@ -57,12 +57,12 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from physim.batching import STATE_TRAILING, flatten_batch, self_batching
-from physim.config import WorldConfig
+from physim.physics.batching import STATE_TRAILING, flatten_batch, self_batching
+from physim.physics.config import WorldConfig
 from physim.hypotheses import HypothesisSpace
-from physim.state import N_PUCKS, PuckState
-from physim.stepper import rollout_flat
-from physim.validation import check_inputs
+from physim.physics.state import N_PUCKS, PuckState
+from physim.physics.stepper import rollout_flat
+from physim.physics.validation import check_inputs
 
 POOLINGS = ("product", "mean")
 TARGETS = ("mass", "force")

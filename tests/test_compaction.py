@@ -1,11 +1,11 @@
-"""physim.compaction: the positions of a mask's set entries, a buffer at a time."""
+"""physim.physics.compaction: the positions of a mask's set entries, a buffer at a time."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from physim.compaction import masked_indices
+from physim.physics.compaction import masked_indices
 
 
 @pytest.mark.parametrize("n,density", [(1, 0.0), (33, 1.0), (1025, 0.5), (32800, 0.02),

@@ -19,7 +19,7 @@ from physim import observer as O
 from physim.conditions import get_split, make_condition_set
 from physim.env import MAX_ACTIONS, EpisodeState, PhysimEnv
 from physim.hypotheses import small_space
-from physim.state import PuckState
+from physim.physics.state import PuckState
 
 SPACE = small_space(4, 4, seed=0)  # H = 16, initial entropy 2 bits for either target
 TEST = get_split("test")

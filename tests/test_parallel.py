@@ -1,4 +1,4 @@
-"""physim.parallel: rollouts split over forced host devices equal the single-device ones."""
+"""physim.physics.parallel: rollouts split over forced host devices equal the single-device ones."""
 
 import json
 import os
@@ -7,9 +7,9 @@ import sys
 
 SCRIPT = r"""
 import json, jax, jax.numpy as jnp, numpy as np, physim
-from physim.parallel import rollout_sharded
+from physim.physics.parallel import rollout_sharded
 from physim.scenes import random_scenes
-from physim.stepper import rollout_flat
+from physim.physics.stepper import rollout_flat
 sc = random_scenes(seed=7, n=9, n_frames=8)  # 9 worlds on 2 devices: padded to 10
 s = physim.PuckState(pos=jnp.asarray(sc.pos, jnp.float32), vel=jnp.asarray(sc.vel, jnp.float32))
 args = (s, jnp.asarray(sc.masses, jnp.float32), jnp.asarray(sc.forces, jnp.float32),
@@ -39,7 +39,7 @@ def test_sharded_input_is_split_across_devices():
     script = r"""
 import jax, jax.numpy as jnp
 from jax.sharding import NamedSharding, PartitionSpec as P
-from physim.parallel import AXIS, world_mesh
+from physim.physics.parallel import AXIS, world_mesh
 mesh = world_mesh()
 x = jax.device_put(jnp.zeros((8, 4, 2)), NamedSharding(mesh, P(AXIS)))
 print(len({s.device for s in x.addressable_shards}), x.addressable_shards[0].data.shape[0])

@@ -52,7 +52,7 @@ def test_rollout_equals_repeated_steps_and_is_deterministic():
 def test_blocked_rollout_equals_one_block_with_the_same_final_impulses():
     """rollout_flat in blocks of worlds (lax.map; the observer runs episode blocks) gives the
     trajectory and the final warm-start impulses of one block, and of repeated steps."""
-    from physim.stepper import rollout_flat
+    from physim.physics.stepper import rollout_flat
 
     sc = random_scenes(seed=11, n=7, n_frames=12)
     s = physim.PuckState(pos=jnp.asarray(sc.pos, jnp.float32),

@@ -19,7 +19,7 @@ from agents import evaluation, planner as P
 from agents.config import make_config, make_env
 from physim import observer as O
 from physim.actions import N_ACTIONS, decode_action, encode_action
-from physim.state import PuckState
+from physim.physics.state import PuckState
 
 N_FRAMES = 10
 H = 16

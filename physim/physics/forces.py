@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from physim.config import WorldConfig
-from physim.state import N_PUCKS, PAIRS
+from physim.physics.config import WorldConfig
+from physim.physics.state import N_PUCKS, PAIRS
 
 EPS = 1.1920929e-07  # FLT_EPSILON, as b2_epsilon
 

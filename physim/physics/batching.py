@@ -14,7 +14,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-from physim.state import PuckState
+from physim.physics.state import PuckState
 
 # trailing (non-batch) ranks of a PuckState's leaves, in field order
 STATE_TRAILING = PuckState(pos=2, vel=2, pair_impulse=2, wall_impulse=3)

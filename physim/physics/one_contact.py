@@ -10,16 +10,16 @@ Box2D's iterations on the contact's scalars (relative normal and tangent speed, 
 accumulated impulses, the separation) and applies the totals to the bodies once. It runs
 for every world at once as plain elementwise arithmetic, with no gather, scatter or branch;
 the caller keeps its results only where a world has exactly one contact and solves the
-worlds with several on gathered buffers (``physim.contacts`` through ``physim.compaction``).
+worlds with several on gathered buffers (``physim.physics.contacts`` through ``physim.physics.compaction``).
 
 Box2D's own arithmetic updates the two velocity (and position) vectors at every step; the
 scalar form is the same sums in another order and differs from it by float32 rounding only
 (a few ulps per frame).
 
-The steps run as a few ``physim.materialize`` stages, each storing its results, because XLA
+The steps run as a few ``physim.physics.materialize`` stages, each storing its results, because XLA
 on CPU would otherwise recompute the whole chain inside every output's fusion.
 
-Layout as in ``physim.forces``: per-puck tuples of [B] arrays.
+Layout as in ``physim.physics.forces``: per-puck tuples of [B] arrays.
 """
 
 from __future__ import annotations
@@ -28,11 +28,11 @@ import functools
 
 import jax.numpy as jnp
 
-from physim import contacts as C
-from physim.config import WorldConfig
-from physim.forces import EPS
-from physim.materialize import materialize
-from physim.state import N_PAIRS, N_PUCKS, N_WALLS, PAIRS
+from physim.physics import contacts as C
+from physim.physics.config import WorldConfig
+from physim.physics.forces import EPS
+from physim.physics.materialize import materialize
+from physim.physics.state import N_PAIRS, N_PUCKS, N_WALLS, PAIRS
 
 N_CONTACTS = N_PAIRS + N_PUCKS * N_WALLS
 NONE, SEVERAL = -1, -2  # contact codes of a world with no contact / with more than one

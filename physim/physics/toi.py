@@ -21,12 +21,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from physim.compaction import DENSE_MAX, masked_indices, on_subset
-from physim.config import WorldConfig
-from physim.contacts import Contact, solve_contact, walls
-from physim.forces import EPS
-from physim.materialize import materialize
-from physim.state import N_PUCKS, N_WALLS
+from physim.physics.compaction import DENSE_MAX, masked_indices, on_subset
+from physim.physics.config import WorldConfig
+from physim.physics.contacts import Contact, solve_contact, walls
+from physim.physics.forces import EPS
+from physim.physics.materialize import materialize
+from physim.physics.state import N_PUCKS, N_WALLS
 
 # Bisection, then the secant rule. The separation is linear in t, so the secant lands within
 # the tolerance at once (Box2D stops there too); more steps never changed a result, bit for
@@ -187,7 +187,7 @@ def solve_event(cfg: WorldConfig, event, alpha, wall, c0x, c0y, c1x, c1y, vx, vy
                                     (x, y, ~event, jnp.int32(0)))
 
     # Velocity constraints at the solved position: restitution, no warm start. Stored once
-    # (physim.materialize): every later output would otherwise repeat the 8 x 5 solves.
+    # (physim.physics.materialize): every later output would otherwise repeat the 8 x 5 solves.
     def velocity(x, vx, vy, island, inv_mass):
         thr = jnp.float32(cfg.velocity_threshold)
         rest = jnp.float32(cfg.restitution)
@@ -253,7 +253,7 @@ def solve_toi(cfg: WorldConfig, c0x, c0y, c1x, c1y, vx, vy, inv_mass):
     (about 2% of the pucks in the benchmark's workload): in a large batch they are gathered
     into flat buffers of B / 32 (at least 8) pucks, solved there and scattered back; in a
     small one (B <= ``DENSE_MAX``, one observer episode) the worlds holding one are
-    gathered, in a buffer of B / 4 worlds (``physim.compaction``).
+    gathered, in a buffer of B / 4 worlds (``physim.physics.compaction``).
     """
     target, tol = _targets(cfg)
     near = []
@@ -294,7 +294,7 @@ def _on_pucks(cfg: WorldConfig, near, ops, out, cap: int):
     puck p of world w (flat index p B + w); each op is gathered from the puck's own array
     and each result scattered back to it, so no whole-batch array is concatenated or
     split. An op that is also an output is read from the loop's copy of it, as in
-    ``physim.compaction``.
+    ``physim.physics.compaction``.
     """
     n = near[0].shape[0]
     count, take = masked_indices(jnp.concatenate(near), cap)

@@ -14,15 +14,15 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from physim import contacts as C
-from physim import one_contact, toi
-from physim.batching import STATE_TRAILING, flatten_batch, self_batching
-from physim.compaction import DENSE_MAX, on_subset
-from physim.config import WorldConfig
-from physim.forces import cursor_impulse, pair_forces
-from physim.materialize import materialize
-from physim.state import N_PAIRS, N_PUCKS, N_WALLS, PAIRS, PuckState
-from physim.validation import check_inputs
+from physim.physics import contacts as C
+from physim.physics import one_contact, toi
+from physim.physics.batching import STATE_TRAILING, flatten_batch, self_batching
+from physim.physics.compaction import DENSE_MAX, on_subset
+from physim.physics.config import WorldConfig
+from physim.physics.forces import cursor_impulse, pair_forces
+from physim.physics.materialize import materialize
+from physim.physics.state import N_PAIRS, N_PUCKS, N_WALLS, PAIRS, PuckState
+from physim.physics.validation import check_inputs
 
 
 class Soa(NamedTuple):
@@ -109,8 +109,8 @@ def frame(cfg: WorldConfig, x: Soa, prm: Params, obj, cursor_x, cursor_y) -> Soa
         vx2, vy2 = materialize(velocities, px, py, x.vx, x.vy, cursor_x, cursor_y)
     # 3. sequential impulses, warm started; 4. integrate positions; 5. position solver.
     # Worlds with no contact just integrate; those with exactly one (96% of the rest) are
-    # solved on the whole batch by elementwise arithmetic (physim.one_contact); the few with
-    # several are gathered into small buffers for the general solver (physim.compaction).
+    # solved on the whole batch by elementwise arithmetic (physim.physics.one_contact); the few with
+    # several are gathered into small buffers for the general solver (physim.physics.compaction).
     # A batch where nothing touches (most frames of one observer episode) skips all that.
     def contacts(code, px, py, vx2, vy2, inv_m, imp):
         with jax.named_scope("one_contact"):
@@ -133,7 +133,7 @@ def frame(cfg: WorldConfig, x: Soa, prm: Params, obj, cursor_x, cursor_y) -> Soa
 
 
 def _solve_general(cfg: WorldConfig, ops, valid):
-    """Box2D's steps 3 to 5 for any set of contacts (physim.contacts), on gathered worlds.
+    """Box2D's steps 3 to 5 for any set of contacts (physim.physics.contacts), on gathered worlds.
 
     ops: (px, py, vx, vy, inv_mass) tuples of 4 [N] and the impulses [N, 22, 2]; valid: bool
     [N], which entries are real. Returns (px, py, vx, vy, impulses) in the same layout.
@@ -255,7 +255,7 @@ def _rollout(cfg: WorldConfig, s, masses, forces, obj, cursor_path):
     return PuckState(pos=shape(pos), vel=shape(vel))
 
 
-# Under jax.vmap, step and rollout are their own batching rule (physim.batching): a vmapped
+# Under jax.vmap, step and rollout are their own batching rule (physim.physics.batching): a vmapped
 # call is the batched call with one more leading axis, and the lax.cond branches stay real.
 
 

@@ -14,8 +14,8 @@ import jax
 import jax.numpy as jnp
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
-from physim.config import WorldConfig
-from physim.stepper import rollout_flat
+from physim.physics.config import WorldConfig
+from physim.physics.stepper import rollout_flat
 
 AXIS = "worlds"
 

@@ -5,7 +5,7 @@ its normal, its two accumulated impulses and its two effective masses. Walls are
 (b2PolygonShape, skin radius 0.01 m); a puck inside the arena always touches a wall on the
 face region, so a puck-wall manifold is a plane contact with the wall as body A.
 
-Layout as in ``physim.forces``: per-puck tuples of [B] arrays. Contact order (which matters
+Layout as in ``physim.physics.forces``: per-puck tuples of [B] arrays. Contact order (which matters
 for Gauss-Seidel when a puck has several contacts): the six puck-puck pairs in ``PAIRS``
 order, then puck 0..3 against walls bottom, top, left, right. Box2D orders contacts by its
 island search, which depends on creation history; this fixed order is a documented deviation.
@@ -20,9 +20,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from physim.config import WorldConfig
-from physim.forces import EPS
-from physim.state import N_PUCKS, N_WALLS, PAIRS
+from physim.physics.config import WorldConfig
+from physim.physics.forces import EPS
+from physim.physics.state import N_PUCKS, N_WALLS, PAIRS
 
 
 def walls(cfg: WorldConfig):

@@ -22,8 +22,8 @@ def check_inputs(cfg, s, masses, forces, obj, cursor, path: bool):
 
     Raises ValueError naming the argument, the expected shape and what was given.
     """
-    from physim.config import WorldConfig
-    from physim.state import PuckState
+    from physim.physics.config import WorldConfig
+    from physim.physics.state import PuckState
 
     if not isinstance(cfg, WorldConfig):
         raise ValueError(f"cfg must be a physim.WorldConfig, got {type(cfg).__name__}")

@@ -9,15 +9,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from physim.config import WorldConfig
-from physim.state import PAIRS
+from physim.physics.config import WorldConfig
+from physim.physics.state import PAIRS
 
 
 def _box2d():
     try:
         import Box2D  # noqa: F401
     except ImportError as e:  # pragma: no cover - depends on the environment
-        raise ImportError("physim.box2d_reference needs pybox2d: pip install -e '.[test]' "
+        raise ImportError("physim.physics.box2d_reference needs pybox2d: pip install -e '.[test]' "
                           "(package 'box2d')") from e
     return Box2D
 
