@@ -1,9 +1,8 @@
 """physim: active physical inference in a Box2D-faithful puck world, as batched JAX.
 
-The engine lives in ``physim.physics``; its public names are re-exported here (SPEC sections 1
-and 7): ``WorldConfig``, ``PuckState``, ``step``, ``rollout``. The task built on it sits beside:
-hypotheses, conditions, actions, scenes, the Bayesian observer and the Brax env. physim may
-import the engine, JAX, numpy, flax and brax, but nothing of ``agents`` or ``experiments``.
+The task on the engine: hypotheses, conditions, actions, scenes, the Bayesian observer, the
+Brax env. The engine is ``physim.physics``; its WorldConfig, PuckState, step, rollout are
+re-exported here. physim imports the engine but nothing of ``agents`` or ``experiments``.
 """
 
 from physim.physics import PAIRS, PuckState, WorldConfig, rollout, step
