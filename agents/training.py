@@ -35,7 +35,7 @@ from typing import Optional
 import chex
 import jax
 import jax.numpy as jnp
-from brax.envs.base import State
+from physim._brax import State  # brax's, without mujoco's import-time print
 from flax import struct
 
 from agents import dqn, exploration

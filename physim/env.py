@@ -46,7 +46,7 @@ from __future__ import annotations
 import functools
 from typing import Optional
 
-import brax.envs
+from physim._brax import brax  # brax, without mujoco's import-time print
 import jax
 import jax.numpy as jnp
 import numpy as np

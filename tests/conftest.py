@@ -5,6 +5,8 @@ from pathlib import Path
 
 import pytest
 
+import physim._brax  # noqa: F401  (brax, with mujoco's import-time print silenced)
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
