@@ -20,7 +20,7 @@ import numpy as np
 import physim
 from physim import actions
 from physim.conditions import draw_reference
-from experiments.runs import atomic_write as _atomic_write
+from experiments.runs import atomic_write as _atomic_write, check_writable
 
 
 def main(argv=None):
@@ -29,6 +29,7 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=Path("runs/demo"))
     ap.add_argument("--actions", type=int, default=6, help="how many random actions to chain")
     args = ap.parse_args(argv)
+    check_writable(ap, args.out)
     if args.actions < 1:
         ap.error("--actions must be >= 1")
 

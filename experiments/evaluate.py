@@ -84,6 +84,7 @@ def main(argv=None):
     ap.add_argument("--truths", choices=planner.TRUTH_MODES,
                     default=planner.PlannerConfig.truths, help="with --model eig")
     args = ap.parse_args(argv)
+    runs.check_writable(ap, *([args.out] if args.out else args.run or []))
     if (args.run is None) == (args.model is None):
         ap.error("give exactly one of --run DIR or --model {random,eig}")
     if args.run is not None:

@@ -84,6 +84,7 @@ def main(argv=None):
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--out", type=Path, required=True)
     args, extra = ap.parse_known_args(argv)
+    runs.check_writable(ap, args.out)
     env_args = ["--hypotheses", args.hypotheses, "--frames", str(args.frames)]
     if args.episodes < 1 or args.jobs < 1:
         ap.error("--episodes and --jobs must be >= 1")

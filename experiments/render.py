@@ -506,6 +506,8 @@ def _config(ap, args):
         ap.error("give exactly one of --run DIR or --model {random,eig}")
     if args.out.suffix.lower() not in EXTENSIONS:
         ap.error(f"--out: unknown extension {args.out.suffix!r} (expected .mp4 or .gif)")
+    from experiments.runs import check_writable
+    check_writable(ap, args.out.parent)
     if args.fps <= 0 or args.dpi <= 0 or args.every < 1:
         ap.error("--fps and --dpi must be > 0 and --every >= 1")
     if args.run is not None:

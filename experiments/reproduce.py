@@ -241,6 +241,7 @@ def main(argv=None):
     ap.add_argument("--chunk-episodes", type=int, help="episodes per compiled chunk")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
+    runs.check_writable(ap, args.out)
     name = "full" if args.full else "quick"
     scale = SCALES[name]
     over = {k: v for k, v in (("episodes", args.episodes), ("seeds", args.seeds),

@@ -13,6 +13,7 @@ import json
 import math
 import os
 import secrets
+import tempfile
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -32,6 +33,28 @@ def _new_temp(path: Path) -> str:
             continue
         os.close(fd)
         return tmp
+
+
+def check_writable(ap, *dirs, flag: str = "--out") -> None:
+    """Exit with code 2 and one ``prog: error:`` line unless every directory in ``dirs`` (None
+    skipped) exists and takes new files, or can be created. Called on a CLI's arguments before
+    any work, so an unwritable output path fails at once and leaves nothing behind: the probe
+    is a temporary directory in the nearest existing ancestor, removed again."""
+    for d in dirs:
+        if d is None:
+            continue
+        d = Path(d)
+        base = d
+        while not base.exists() and base != base.parent:
+            base = base.parent
+        try:
+            if not base.is_dir():
+                raise NotADirectoryError(20, "not a directory", str(base))
+            os.rmdir(tempfile.mkdtemp(prefix=".physim-probe-", dir=base))
+        except OSError as e:
+            where = "" if base == d else f" (in {base})"
+            ap.exit(2, f"{ap.prog}: error: {flag} {d}: cannot write there{where}: "
+                       f"{e.strerror or e}\n")
 
 
 def atomic_write(path: Path, write: Callable[[str], None]) -> None:

@@ -175,6 +175,7 @@ def parse_args(argv=None):
     dist.add_argument("--num-processes", type=int, default=None)
     dist.add_argument("--process-id", type=int, default=None)
     args = ap.parse_args(argv)
+    runs.check_writable(ap, args.out)
     if args.devices is not None and args.devices < 1:
         ap.error("--devices must be >= 1")
     if not args.distributed and (args.coordinator or args.num_processes is not None
