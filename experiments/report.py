@@ -7,6 +7,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 from experiments.figures import LABELS
 from experiments.findings import ALPHA, PAPER, PAPER_EASING
 
@@ -200,3 +203,40 @@ def render_report(settings: dict, f: dict, figures: dict[str, str]) -> str:
     out += _section_loss(f, tasks, models)
     out += _section_behaviour(f, tasks, focus)
     return "\n".join(out) + "\n"
+
+
+def agents_table(f: dict) -> str:
+    """The agents against random actions and the EIG planner, as a Markdown table: actions to
+    95% of the target entropy (mean over the pooled test games) and Welch's p against random,
+    per task. ``f``: the findings (``stats.json``)."""
+    tasks = list(f["tasks"])
+    policies = []
+    for task in tasks:
+        for p in f["tasks"][task]["vs_random"]:
+            if p not in policies:
+                policies.append(p)
+    policies.sort(key=lambda p: p == "eig")  # the planner last, the agents in their order
+    head = "| policy | " + " | ".join(f"{t}: actions to 95% | p vs random" for t in tasks) + " |"
+    rows = [head, "|---|" + "---|---|" * len(tasks)]
+    random = []
+    for task in tasks:
+        d = next(iter(f["tasks"][task]["vs_random"].values()), None)
+        random.append(f"{d['done_step']['b']['mean']:.2f} | " if d else "- | ")
+    rows.append("| random | " + "| ".join(random) + "|")
+    for p in policies:
+        cells = []
+        for task in tasks:
+            d = f["tasks"][task]["vs_random"].get(p)
+            cells.append("- | -" if d is None else
+                         f"{d['done_step']['a']['mean']:.2f} | {d['done_step']['welch']['p']:.2g}")
+        rows.append(f"| {LABELS.get(p, p)} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def print_summary(out) -> None:
+    """What a reproduction ends with: the report's path and the agents-against-random table."""
+    out = Path(out)
+    print(f"report: {out / 'report.md'}")
+    stats = out / "stats.json"
+    if stats.exists():
+        print(agents_table(json.loads(stats.read_text())))

@@ -279,6 +279,7 @@ def main(argv=None):
     runs.atomic_write_text(args.out / "reproduce.json", json.dumps(settings, indent=1))
     print(json.dumps(dict(out=str(args.out), mode=name, wall_s=settings["wall_s"],
                           report=str(args.out / "report.md"))))
+    report.print_summary(args.out)  # last: the report's path and the agents against random
     return 0
 
 

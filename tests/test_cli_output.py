@@ -68,3 +68,15 @@ def test_no_upstream_import_noise():
     assert p.returncode == 0, p.stderr
     assert "Failed to import" not in p.stdout + p.stderr
     assert p.stdout == ""
+
+
+def test_reproduce_ends_with_the_report_path_and_the_agents_table(capsys):
+    from experiments import report
+
+    report.print_summary(ROOT / "docs" / "results")
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == f"report: {ROOT / 'docs' / 'results' / 'report.md'}"
+    assert lines[1].startswith("| policy | mass: actions to 95% | p vs random | force:")
+    rows = {line.split(" | ")[0].strip("| "): line for line in lines[3:]}
+    assert list(rows) == ["random", "MLP", "MLP + target", "RQN", "EIG planner"]
+    assert "| 6.68 | 0.0012 | 8.22 | 0.29 |" in rows["RQN"]
