@@ -15,7 +15,10 @@
 
 Observation: ``state.obs`` is float32 [640], the last action's (or the passive window's)
 [T=40, 4 pucks, (m, phi in [0, 2 pi), x, y)] flattened in C order; the unflattened [40, 4, 4]
-array is ``state.info["observation"]``.
+array is ``state.info["observation"]``. With ``observation="frames+belief"`` the observer's
+belief summary follows the frames (marginals, entropies, actions taken, cursor, the pucks'
+state, the cursor's offset from each puck; layout in :mod:`physim.belief_obs`): float32 [767]
+on the reference space.
 
 Where the episode's state lives. Brax's ``AutoResetWrapper`` restores only ``pipeline_state``
 and ``obs`` on ``done`` (never ``info``), so everything ``step`` needs is an
@@ -53,6 +56,7 @@ import numpy as np
 from brax.envs.base import Env, State
 from flax import struct
 
+from physim import belief_obs
 from physim import observer as O
 from physim.actions import N_ACTIONS, decode_action, validate_action
 from physim.conditions import SPLITS, ConditionSet, draw_reference, make_condition_set
@@ -142,14 +146,18 @@ class PhysimEnv(Env):
         mass_index / force_index (ValueError if they do not fit it), so the truth is always
         one of the hypotheses.
       seed: the reference generator's seed (default 0).
+      observation: "frames" (default: the paper's [640] frames) or "frames+belief" (the frames,
+        then the observer's belief summary: :mod:`physim.belief_obs` gives the layout).
     """
 
     def __init__(self, target: str = "mass", split: str = "train",
                  condition: Optional[int] = None, cfg_world: Optional[WorldConfig] = None,
                  cfg_obs: Optional[O.ObserverConfig] = None,
                  space: Optional[HypothesisSpace] = None,
-                 conditions: Optional[ConditionSet] = None, seed: int = 0):
+                 conditions: Optional[ConditionSet] = None, seed: int = 0,
+                 observation: str = "frames"):
         self._target = O.check_target(target)
+        self._observation = belief_obs.check_observation(observation)
         self._other = "force" if target == "mass" else "mass"
         if conditions is None and split not in SPLITS:
             raise ValueError(f"unknown split {split!r}: expected one of {SPLITS}")
@@ -197,13 +205,31 @@ class PhysimEnv(Env):
         self._h0 = O.initial_entropy(space, target)
         self._threshold = DONE_FRACTION * self._h0
         self._table: Optional[ResetTable] = None
+        self._mass_ind, self._force_ind = belief_obs.factor_indicators(space)
 
     # --- brax Env interface --------------------------------------------------------------
 
     @property
     def observation_size(self) -> int:
-        """640 = T * 4 pucks * 4 features (T = cfg_obs.n_frames = 40 by default)."""
+        """640 = T * 4 pucks * 4 features (T = cfg_obs.n_frames = 40 by default); with
+        ``observation="frames+belief"`` plus the belief features (127 on the reference space)."""
+        return self.frames_size + (self.belief_size if self._observation != "frames" else 0)
+
+    @property
+    def frames_size(self) -> int:
+        """T * 4 * 4: the frames part, first in ``obs``."""
         return self._cfg_obs.n_frames * N_PUCKS * 4
+
+    @property
+    def belief_size(self) -> int:
+        """D_b of :func:`physim.belief_obs.belief_size` (appended to ``obs`` only with
+        ``observation="frames+belief"``)."""
+        return belief_obs.belief_size(self._space.n_masses, self._space.n_forces)
+
+    @property
+    def observation(self) -> str:
+        """"frames" or "frames+belief"."""
+        return self._observation
 
     @property
     def action_size(self) -> int:
@@ -253,9 +279,20 @@ class PhysimEnv(Env):
 
     # --- dynamics ------------------------------------------------------------------------
 
-    def _flat_obs(self, observation):
-        return jnp.reshape(observation, observation.shape[:-3] + (self.observation_size,)
-                           ).astype(jnp.float32)
+    def _flat_obs(self, ep: "EpisodeState", observation):
+        frames = jnp.reshape(observation, observation.shape[:-3] + (self.frames_size,)
+                             ).astype(jnp.float32)
+        if self._observation == "frames":
+            return frames
+        return jnp.concatenate([frames, self.belief_features(ep)], axis=-1)
+
+    def belief_features(self, ep: "EpisodeState"):
+        """The belief summary of episode state(s) ``ep`` [...]: float32 [..., D_b] (the part of
+        ``obs`` after the frames with ``observation="frames+belief"``)."""
+        return belief_obs.belief_features(
+            self._target, ep.belief.log_posterior, self._space.n_masses, self._space.n_forces,
+            self._mass_ind, self._force_ind, ep.n_actions, ep.cursor, ep.world.pos,
+            ep.world.vel)
 
     def reset(self, rng: jax.Array) -> State:
         """Pick the condition, run the passive window (no belief update), cursor (0, 0)."""
@@ -283,7 +320,7 @@ class PhysimEnv(Env):
             frames=jnp.asarray(self._cfg_obs.n_frames, jnp.int32),
             n_actions=jnp.zeros((), jnp.int32), cum_reward=zero_f, cum_mismatched=zero_f,
             condition=idx, true_masses=masses, true_forces=forces)
-        return State(pipeline_state=ep, obs=self._flat_obs(observation), reward=zero_f,
+        return State(pipeline_state=ep, obs=self._flat_obs(ep, observation), reward=zero_f,
                      done=zero_f, metrics=dict(target_bits=zero_f, mismatched_bits=zero_f),
                      info=_info(ep, observation))
 
@@ -337,7 +374,7 @@ class PhysimEnv(Env):
         new_info.update(_info(ep, observation))
         metrics = dict(state.metrics)
         metrics.update(target_bits=reward, mismatched_bits=mismatched)
-        return state.replace(pipeline_state=ep, obs=self._flat_obs(observation), reward=reward,
+        return state.replace(pipeline_state=ep, obs=self._flat_obs(ep, observation), reward=reward,
                              done=done.astype(jnp.float32), metrics=metrics, info=new_info)
 
 

@@ -1,0 +1,114 @@
+"""The belief-aware observation: what the observer knows, as features an agent can read.
+
+The paper's agents see only the last action's 40 frames (``observation="frames"``,
+float32 [640]), so they cannot tell how much they already know. ``PhysimEnv(observation=
+"frames+belief")`` appends the summary built here to those frames:
+
+    obs = [frames (640, raw as in the paper) | belief features (D_b)]
+
+Belief features, in this order (all float32, each about in [-1, 1] or [0, 1]):
+
+===================================  =====  ================================================
+block                                size   values
+===================================  =====  ================================================
+target marginal                      M|F    probabilities times the marginal's size (1 at
+                                            the uniform prior), clipped at 4
+mismatched marginal                  F|M    the same for the other property
+target, mismatched entropy           2      bits / log2(size): 1 at the prior, 0 when known
+target factor marginals              12|18  mass task: P(m_k = 1, 2, 3) per puck k [4 x 3];
+                                            force task: P(f_ij = -3, 0, 3) per pair
+                                            (1,0), (2,0), (2,1), (3,0), (3,1), (3,2) [6 x 3]
+mismatched factor marginals          18|12  the same for the other property
+actions taken                        1      n / 24
+cursor                               2      (x / 3 - 1, y / 2 - 1)
+pucks at the end of the last action  16     per puck (x / 3 - 1, y / 2 - 1, vx / 5, vy / 5)
+cursor relative to each puck         12     per puck ((cx - x) / 3, (cy - y) / 2, distance / 3)
+===================================  =====  ================================================
+
+So D_b = M + F + 2 + 30 + 1 + 2 + 16 + 12 = 127 on the reference space (M = F = 32), and
+``obs`` has 767 entries. "Target" is the task's property (mass for ``physim_mass``). The factor
+marginals are fixed linear maps of the 32-way marginals, and the cursor's offsets are
+differences of other entries (they add nothing a network could not compute), but they name
+what an experiment acts on: the per-puck and per-pair uncertainty, and how hard grabbing each
+puck pulls it (the cursor's impulse grows with its distance to the puck; with random play, an
+action that grabs a puck more than 3 m from the cursor found about 2.5 times the share of the
+remaining entropy of one within 1 m).
+They count the SPEC's values only ({1, 2, 3} kg, {-3, 0, 3}): a custom space with other values
+gets zeros there. The marginals are scaled by their size so that a spread posterior does not
+look like all zeros; the clip keeps a concentrated one within range.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from physim.hypotheses import FORCE_PAIRS, N_PUCKS, HypothesisSpace
+from physim.observer import entropy_bits, marginals
+
+OBSERVATIONS = ("frames", "frames+belief")
+"""``PhysimEnv(observation=...)``: the paper's frames, or the frames and the belief summary."""
+
+MASS_VALUES = (1.0, 2.0, 3.0)
+FORCE_VALUES = (-3.0, 0.0, 3.0)
+MARGINAL_CLIP = 4.0
+MAX_ACTIONS_SCALE = 24.0  # physim.env.MAX_ACTIONS (not imported: env imports this module)
+
+
+def check_observation(observation: str) -> str:
+    """Host-side: one of :data:`OBSERVATIONS`; ValueError otherwise."""
+    if not isinstance(observation, str) or observation not in OBSERVATIONS:
+        raise ValueError(f"unknown observation {observation!r}: expected one of {OBSERVATIONS}")
+    return observation
+
+
+def factor_indicators(space: HypothesisSpace) -> tuple[np.ndarray, np.ndarray]:
+    """(mass [M, 12], force [F, 18]) float32 one-hots: row i marks, for each puck (pair), which
+    of the SPEC's values mass vector (force matrix) i has. A marginal [M] times the first is
+    the per-puck marginal [12] = [4 pucks x 3 values]."""
+    masses = np.asarray(space.masses)
+    mass = (masses[:, :, None] == np.asarray(MASS_VALUES)[None, None]).reshape(len(masses), -1)
+    forces = np.asarray(space.forces)
+    pairs = np.stack([forces[:, i, j] for i, j in FORCE_PAIRS], axis=1)  # [F, 6]
+    force = (pairs[:, :, None] == np.asarray(FORCE_VALUES)[None, None]).reshape(len(forces), -1)
+    return mass.astype(np.float32), force.astype(np.float32)
+
+
+def belief_size(n_masses: int, n_forces: int) -> int:
+    """D_b, the number of belief features (127 for the reference 32 x 32 space)."""
+    return (n_masses + n_forces) + 2 + N_PUCKS * 3 + len(FORCE_PAIRS) * 3 + 1 + 2 + N_PUCKS * 7
+
+
+def belief_features(target: str, log_posterior, n_masses: int, n_forces: int, mass_ind,
+                    force_ind, n_actions, cursor, pos, vel):
+    """The belief summary (module docstring) of one or many episodes.
+
+    log_posterior float32 [..., H]; mass_ind [M, 12], force_ind [F, 18] (factor_indicators);
+    n_actions int [...]; cursor [..., 2]; pos, vel [..., 4, 2] (the true world now).
+    Returns float32 [..., D_b].
+    """
+    log_mass, log_force = marginals(log_posterior, n_masses, n_forces)
+    p_mass, p_force = jnp.exp(log_mass), jnp.exp(log_force)
+    h_mass = entropy_bits(log_mass) / jnp.float32(max(math.log2(n_masses), 1e-6))
+    h_force = entropy_bits(log_force) / jnp.float32(max(math.log2(n_forces), 1e-6))
+    f_mass = p_mass @ jnp.asarray(mass_ind)      # [..., 12]
+    f_force = p_force @ jnp.asarray(force_ind)   # [..., 18]
+    s_mass = jnp.minimum(p_mass * n_masses, MARGINAL_CLIP)
+    s_force = jnp.minimum(p_force * n_forces, MARGINAL_CLIP)
+    if target == "mass":
+        blocks = [s_mass, s_force, h_mass[..., None], h_force[..., None], f_mass, f_force]
+    else:
+        blocks = [s_force, s_mass, h_force[..., None], h_mass[..., None], f_force, f_mass]
+    scale_xy = jnp.asarray([3.0, 2.0], jnp.float32)
+    batch = pos.shape[:-2]
+    world = jnp.concatenate([pos / scale_xy - 1.0, vel / 5.0], axis=-1).reshape(
+        batch + (N_PUCKS * 4,))
+    offset = cursor[..., None, :] - pos                              # [..., 4, 2]
+    dist = jnp.sqrt(jnp.sum(jnp.square(offset), axis=-1, keepdims=True))
+    rel = jnp.concatenate([offset / scale_xy, dist / 3.0], axis=-1).reshape(
+        batch + (N_PUCKS * 3,))
+    blocks += [jnp.asarray(n_actions, jnp.float32)[..., None] / MAX_ACTIONS_SCALE,
+               cursor / scale_xy - 1.0, world, rel]
+    return jnp.concatenate([jnp.asarray(b, jnp.float32) for b in blocks], axis=-1)
