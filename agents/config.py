@@ -1,7 +1,7 @@
 """Static settings of a training run (SPEC section 5) and the named presets.
 
 :class:`TrainConfig` is frozen and hashable (a jit static argument) and round-trips through
-JSON (``DIR/config.json``). Two presets:
+JSON (``DIR/config.json``). Three presets:
 
 * ``paper``: exactly the spec. One episode at a time (``n_envs = 1``), one online update per
   transition on that transition alone (no replay), Adam 1e-4, gamma 0.99, epsilon 0.5 x 0.95
@@ -12,7 +12,13 @@ JSON (``DIR/config.json``). Two presets:
   entropy is found, so the undiscounted return of *every* action is the entropy still left;
   with gamma = 0.99 all Q-values converge to about the same number and only the 1% discount
   per step rewards an informative action. With 0.5 the immediate information gain dominates
-  the value, which is what separates actions (see the README for the measurements).
+  the value, which is what separates actions (see docs/agents.md for the measurements).
+* ``belief``: the belief-aware network (model ``belief``,
+  :class:`agents.networks.BeliefQNetwork` with the action-feature head) on ``PhysimEnv(observation="frames+belief")``;
+  16 parallel episodes, the ``fast`` replay and updates, Adam 1e-3 and gamma = 0: each action
+  is scored by its own expected information gain (a contextual bandit, as the greedy planner
+  scores it), which needs no next-state evaluation. The models default to their preset
+  (:func:`default_preset`).
 
 Epsilon and the target copy count *completed* episodes over all parallel episodes (with one
 episode at a time that is the spec's "every 20 games").
@@ -36,7 +42,7 @@ import numpy as np
 from agents.networks import MODELS
 from physim.observer import TARGETS
 
-PRESETS = ("paper", "fast")
+PRESETS = ("paper", "fast", "belief")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,6 +59,12 @@ class TrainConfig:
     rqn_hidden: int = 16
     q_init: float = 0.0
     obs_norm: bool = False  # scale the observation's features to about [-1, 1] (networks)
+    # the belief network (model "belief"): width and depth of its trunk, and whether it
+    # reads the frames besides the belief summary
+    belief_width: int = 256
+    belief_layers: int = 2
+    belief_frames: bool = False
+    belief_head: str = "actions"  # agents.networks.BELIEF_HEADS
     # exploration and target network, in completed episodes
     eps_start: float = 0.5
     eps_decay: float = 0.95
@@ -115,7 +127,27 @@ _PRESET_FIELDS = {
                   double_q=False, chunk_episodes=20),
     "fast": dict(n_envs=8, replay_capacity=20000, batch_size=64, updates_per_step=4,
                  double_q=True, gamma=0.5, chunk_episodes=40),
+    "belief": dict(model="belief", n_envs=16, replay_capacity=20000, batch_size=64,
+                   updates_per_step=4, double_q=True, gamma=0.0, learning_rate=1e-3,
+                   chunk_episodes=40),
 }
+
+
+_PRESET_EPISODES = {"paper": 1000, "fast": 1000, "belief": 1000}
+
+
+def default_episodes(preset: str) -> int:
+    """Training episodes when none are asked for: the spec's 1,000 for "paper" and "fast";
+    the tuned budget for "belief" (README, "Which agent to use")."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}: expected one of {PRESETS}")
+    return _PRESET_EPISODES[preset]
+
+
+def default_preset(model: str) -> str:
+    """The preset a model trains with when none is named: "belief" for the belief network,
+    "paper" for the paper's three."""
+    return "belief" if model == "belief" else "paper"
 
 
 def make_config(preset: str = "paper", **overrides) -> TrainConfig:
@@ -143,11 +175,18 @@ def make_env(cfg: TrainConfig, split: str = "train", condition: Optional[int] = 
     Cached on the fields that matter, so that runs of one process share an environment and
     with it their compiled programs."""
     return _make_env(cfg.task, cfg.hypotheses, cfg.n_frames, cfg.resync_frames, split,
-                     condition)
+                     condition, observation_of(cfg.model))
+
+
+def observation_of(model: str) -> str:
+    """The environment observation a model reads: "frames+belief" for "belief", else the
+    paper's "frames"."""
+    return "frames+belief" if model == "belief" else "frames"
 
 
 @functools.lru_cache(maxsize=16)
-def _make_env(task, hypotheses, n_frames, resync_frames, split, condition):
+def _make_env(task, hypotheses, n_frames, resync_frames, split, condition,
+              observation="frames"):
     from physim.conditions import draw_reference, make_condition_set
     from physim.env import PhysimEnv
     from physim.hypotheses import small_space
@@ -159,11 +198,12 @@ def _make_env(task, hypotheses, n_frames, resync_frames, split, condition):
     cfg_obs = ObserverConfig(n_frames=n_frames, resync_frames=resync_frames)
     small = parse_hypotheses(hypotheses)
     if small is None:
-        return PhysimEnv(task, split=split, condition=condition, cfg_obs=cfg_obs)
+        return PhysimEnv(task, split=split, condition=condition, cfg_obs=cfg_obs,
+                         observation=observation)
     space = small_space(*small)
     _, train, test = draw_reference()
     conds = train if split == "train" else test
     conds = make_condition_set(conds.pos, conds.vel, conds.mass_index % small[0],
                                conds.force_index % small[1], space)
     return PhysimEnv(task, split=split, condition=condition, cfg_obs=cfg_obs, space=space,
-                     conditions=conds)
+                     conditions=conds, observation=observation)

@@ -2,7 +2,8 @@
 
 Loss: mean over the batch of the squared TD error
 ``(r + gamma * (1 - done) * Q_target(s', a*) - Q(s, a))^2`` with ``a* = argmax_a' Q_target(s',
-a')`` (``double_q``: ``a* = argmax_a' Q(s', a')`` from the online network). The plain MLP has no
+a')`` (``double_q``: ``a* = argmax_a' Q(s', a')`` from the online network). With gamma = 0 the
+target is the reward alone and the next state is not evaluated (the same loss, cheaper). The plain MLP has no
 target network: its ``target_params`` are never used, the bootstrap comes from the online
 parameters (through ``stop_gradient``), as the paper's first model does.
 """
@@ -37,7 +38,9 @@ def _adam(learning_rate: float) -> optax.GradientTransformation:
 
 def create_train_state(cfg, key: jax.Array, obs_size: int) -> QTrainState:
     """Fresh parameters (from ``key``), Adam(cfg.learning_rate), target = online copy."""
-    net = make_network(cfg.model, cfg.rqn_hidden, cfg.n_frames, cfg.q_init, cfg.obs_norm)
+    net = make_network(cfg.model, cfg.rqn_hidden, cfg.n_frames, cfg.q_init, cfg.obs_norm,
+                       (cfg.belief_width,) * cfg.belief_layers, cfg.belief_frames,
+                       cfg.belief_head)
     params = net.init(key, jnp.zeros((obs_size,), jnp.float32))
     return QTrainState.create(apply_fn=net.apply, params=params,
                               tx=_adam(cfg.learning_rate), target_params=params)
@@ -50,8 +53,13 @@ def bootstrap_params(cfg, ts: QTrainState):
 
 def td_loss(cfg, params, boot_params, apply_fn, batch: Transitions) -> jax.Array:
     """float32 []: mean squared TD error of ``batch`` [B] under ``params``."""
-    q = apply_fn(params, batch.obs)                                   # [B, A]
-    q_sa = jnp.take_along_axis(q, batch.action[:, None], axis=-1)[:, 0]
+    if cfg.model == "belief":  # scores the taken action alone (agents.networks)
+        q_sa = apply_fn(params, batch.obs, batch.action)              # [B]
+    else:
+        q = apply_fn(params, batch.obs)                               # [B, A]
+        q_sa = jnp.take_along_axis(q, batch.action[:, None], axis=-1)[:, 0]
+    if cfg.gamma == 0:  # a bandit target: the next state is not needed
+        return jnp.mean(jnp.square(jax.lax.stop_gradient(batch.reward) - q_sa))
     q_next_boot = apply_fn(boot_params, batch.next_obs)               # [B, A]
     if cfg.double_q:
         a_star = jnp.argmax(apply_fn(params, batch.next_obs), axis=-1)

@@ -26,10 +26,14 @@ import chex
 import flax.linen as nn
 import jax.numpy as jnp
 
+from agents.action_features import action_features
 from physim.actions import N_ACTIONS
+from physim.hypotheses import N_PUCKS
 
-MODELS = ("mlp", "mlp_target", "rqn")
-"""Model names: the plain MLP (no target network), the MLP with a target network, the RQN."""
+MODELS = ("mlp", "mlp_target", "rqn", "belief")
+"""Model names: the plain MLP (no target network), the MLP with a target network, the RQN
+(the paper's three, on the frames), and the belief-aware network (on frames + belief)."""
+PAPER_MODELS = ("mlp", "mlp_target", "rqn")
 
 # (shift, scale) per observation feature: speed (m/s; 5 m/s is a fast throw), direction in
 # [0, 2 pi), x in [0, 6] m, y in [0, 4] m (the arena of physim.WorldConfig)
@@ -87,13 +91,94 @@ class RQNetwork(nn.Module):
         return jnp.reshape(q, batch + (self.n_actions,))
 
 
+BELIEF_HEADS = ("plain", "factored", "actions")
+
+
+class BeliefQNetwork(nn.Module):
+    """obs [..., T * 16 + D_b] (the frames, then the belief summary of
+    :mod:`physim.belief_obs`) -> Q [..., n_actions] (or, given ``action`` int [...], the Q of
+    that action [...], without scoring the others).
+
+    The belief features (already scaled to about [-1, 1]) and, if ``use_frames``, the
+    normalised frames (:func:`normalize_obs`) go through ``hidden`` ReLU layers (the state
+    embedding h), then a dueling head Q = V(h) + A(h, a) (Wang et al. 2016) whose advantage is
+
+    * ``"plain"``: one output per action, A = A_joint[a];
+    * ``"factored"``: A_joint[a] + A_obj[obj] + A_kind[kind] for a = obj + 5 * kind, so that
+      every transition also teaches the value of grabbing that puck (over all 129 paths) and
+      of that path (over all 5 objects);
+    * ``"actions"`` (default): A_joint[a] + MLP(W h + U phi(a)), where phi(a) are the
+      action's geometric features in this state (:mod:`agents.action_features`: which puck,
+      how far the cursor pulls it, where the path ends relative to every puck). Actions that
+      do alike score alike, so a few thousand transitions inform all 645 actions.
+
+    The advantage is not centred (V and A share a constant), so that the Q of one action
+    needs that action alone.
+    """
+
+    frames_size: int = 640
+    hidden: Sequence[int] = (256, 256)
+    use_frames: bool = False
+    head: str = "actions"
+    action_hidden: int = 64
+    n_actions: int = N_ACTIONS
+    q_init: float = 0.0
+
+    @nn.compact
+    def __call__(self, obs, action=None):
+        if self.head not in BELIEF_HEADS:
+            raise ValueError(f"unknown belief head {self.head!r}: expected one of "
+                             f"{BELIEF_HEADS}")
+        if obs.shape[-1] <= self.frames_size:
+            raise ValueError(f"the belief network needs frames + belief features (more than "
+                             f"{self.frames_size} inputs), got {obs.shape[-1]}: use "
+                             "PhysimEnv(observation='frames+belief')")
+        belief = obs[..., self.frames_size:]
+        x = belief
+        if self.use_frames:
+            x = jnp.concatenate([normalize_obs(obs[..., :self.frames_size]), x], axis=-1)
+        for width in self.hidden:
+            x = nn.relu(nn.Dense(width)(x))
+        value = nn.Dense(1, bias_init=nn.initializers.constant(self.q_init))(x)   # [..., 1]
+        adv = nn.Dense(self.n_actions)(x)                                          # [..., A]
+        if self.head == "factored":
+            n_obj = N_PUCKS + 1
+            a_obj = nn.Dense(n_obj)(x)                                 # [..., 5]
+            a_kind = nn.Dense(self.n_actions // n_obj)(x)              # [..., 129]
+            # a = obj + 5 * kind: the [kind, obj] grid flattened in C order
+            adv = adv + jnp.reshape(a_kind[..., :, None] + a_obj[..., None, :], adv.shape)
+        q = value + adv
+        if self.head == "actions":
+            n_frames = self.frames_size // 16
+            h = nn.Dense(self.action_hidden)(x)[..., None, :]           # [..., 1, U]
+            feat_layer = nn.Dense(self.action_hidden, use_bias=False)
+            out1 = nn.Dense(self.action_hidden)
+            out2 = nn.Dense(1)
+            if action is not None:  # one action per row: its features only
+                phi = action_features(belief, n_frames)                # [..., A, 29]
+                phi = jnp.take_along_axis(phi, jnp.asarray(action)[..., None, None], axis=-2)
+                z = nn.relu(h + feat_layer(phi))
+                q_a = out2(nn.relu(out1(z)))[..., 0, 0]
+                return jnp.take_along_axis(q, jnp.asarray(action)[..., None], -1)[..., 0] + q_a
+            z = nn.relu(h + feat_layer(action_features(belief, n_frames)))   # [..., A, U]
+            q = q + out2(nn.relu(out1(z)))[..., 0]
+        if action is not None:
+            return jnp.take_along_axis(q, jnp.asarray(action)[..., None], -1)[..., 0]
+        return q
+
+
 @functools.lru_cache(maxsize=None)
 def make_network(model: str, rqn_hidden: int = 16, n_frames: int = 40,
-                 q_init: float = 0.0, obs_norm: bool = False) -> nn.Module:
+                 q_init: float = 0.0, obs_norm: bool = False,
+                 belief_hidden: Sequence[int] = (256, 256),
+                 belief_frames: bool = False, belief_head: str = "actions") -> nn.Module:
     """The Q-network of a model name in :data:`MODELS` (ValueError otherwise). One instance
     per setting, so its ``apply`` keys compile caches."""
     if model not in MODELS:
         raise ValueError(f"unknown model {model!r}: expected one of {MODELS}")
+    if model == "belief":
+        return BeliefQNetwork(frames_size=n_frames * 16, hidden=tuple(belief_hidden),
+                              use_frames=belief_frames, head=belief_head, q_init=q_init)
     if model == "rqn":
         return RQNetwork(hidden=rqn_hidden, n_frames=n_frames, q_init=q_init, obs_norm=obs_norm)
     return MLPQNetwork(q_init=q_init, obs_norm=obs_norm)

@@ -44,7 +44,8 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
-from agents.config import PRESETS, TrainConfig, make_config, make_env
+from agents.config import (PRESETS, TrainConfig, default_episodes, default_preset,
+                           make_config, make_env)
 from agents.networks import MODELS
 from agents import sharding, training
 from experiments import runs
@@ -151,8 +152,10 @@ def parse_args(argv=None):
         description="Train a Q-learning agent on physim's active-inference task.")
     ap.add_argument("--task", choices=TARGETS, default="mass")
     ap.add_argument("--model", choices=MODELS, default="rqn")
-    ap.add_argument("--preset", choices=PRESETS, default="paper")
-    ap.add_argument("--episodes", type=int, default=None, help="training episodes (1000)")
+    ap.add_argument("--preset", choices=PRESETS, default=None,
+                    help="default: 'belief' for --model belief, else 'paper'")
+    ap.add_argument("--episodes", type=int, default=None,
+                    help="training episodes (default: the preset's, 1000 for paper / fast)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--seeds", type=int, default=1, help="train seeds S..S+K-1 at once")
     ap.add_argument("--out", type=Path, required=True)
@@ -202,8 +205,11 @@ def config_from_args(ap, args) -> tuple[TrainConfig, list[Path]]:
     taken = [d for d in dirs if (d / "config.json").exists() or (d / "metrics.jsonl").exists()]
     if taken:
         ap.error(f"{taken[0]} already holds a run: pass --resume or choose another --out")
+    if args.preset is None:
+        args.preset = default_preset(args.model)
     overrides = dict(task=args.task, model=args.model, seed=args.seed,
-                     episodes=1000 if args.episodes is None else args.episodes)
+                     episodes=default_episodes(args.preset) if args.episodes is None
+                     else args.episodes)
     for name, value in (("n_envs", args.n_envs), ("hypotheses", args.hypotheses),
                         ("n_frames", args.frames), ("chunk_episodes", args.chunk_episodes)):
         if value is not None:
@@ -218,7 +224,7 @@ def config_from_args(ap, args) -> tuple[TrainConfig, list[Path]]:
             overrides[name] = (value.lower() in ("1", "true", "yes")) if kind is bool else kind(value)
         except ValueError:
             ap.error(f"--set {item!r}: {value!r} is not a {kind.__name__}")
-    if "n_envs" in overrides and args.preset == "paper":
+    if "n_envs" in overrides and not make_config(args.preset).replay:
         overrides["batch_size"] = overrides["n_envs"]
     try:
         cfg = make_config(args.preset, **overrides)

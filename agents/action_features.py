@@ -1,0 +1,97 @@
+"""Features of every action in a state: what the action's cursor path does to the pucks.
+
+The 645 actions are not 645 unrelated arms: action a = obj + 5 * kind grabs puck ``obj`` (or
+none) and drags the cursor along the path of ``kind`` from where it is. What an action can
+reveal follows from that geometry: the cursor's impulse on the grabbed puck grows with the
+cursor's distance from it (SPEC section 1), so a far grab throws the puck (mass shows in how
+fast it goes), and where the puck is dragged decides which other pucks it passes (the forces
+between them show). :func:`action_features` writes this down for all actions at once, from the
+belief observation's cursor and puck state (the last entries of
+:func:`physim.belief_obs.belief_features`), so a Q-network can score an action by its effect and
+generalise between actions that do alike, instead of learning each of 645 outputs from its own
+few samples.
+
+Per action (float32, about in [-1, 1]), :data:`N_FEATURES` = 29:
+
+* object one-hot (5);
+* the path's offsets from the cursor at progress 1/4, 1/2, 3/4 and 1, before clipping (8): its
+  direction and easing profile;
+* the path's clipped end point, (x / 3 - 1, y / 2 - 1) (2);
+* for the grabbed puck (zeros when none): cursor minus puck at the path's first and last point,
+  (dx / 3, dy / 2) and distance / 3 for each (6);
+* distance / 3 from the path's end point to each puck (4);
+* distance / 3 from the grabbed puck to each puck (4; zeros when none).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from physim.actions import N_ACTIONS, N_OBJECTS, action_offsets, clip_cursor
+from physim.hypotheses import N_PUCKS
+
+N_FEATURES = 29
+TAIL = 1 + 2 + N_PUCKS * 4 + N_PUCKS * 3
+"""The belief observation's last entries this reads: actions taken, cursor, the pucks' state,
+the cursor's offset from each puck (physim.belief_obs)."""
+
+_SCALE = np.array([3.0, 2.0], np.float32)
+
+
+def _static_tables(n_frames: int):
+    """Per action: object one-hot [A, 5], offsets at 4 progress points [A, 4, 2], first-frame
+    offset [A, 2] (numpy, computed once)."""
+    a = jnp.arange(N_ACTIONS)
+    p = jnp.asarray([0.25, 0.5, 0.75, 1.0], jnp.float32)
+    first = jnp.asarray([1.0 / n_frames], jnp.float32)
+    offsets = np.stack([np.asarray(action_offsets(i, p)) for i in range(N_ACTIONS)])
+    first_off = np.stack([np.asarray(action_offsets(i, first))[0] for i in range(N_ACTIONS)])
+    onehot = np.eye(N_OBJECTS, dtype=np.float32)[np.asarray(a) % N_OBJECTS]
+    return onehot, offsets.astype(np.float32), first_off.astype(np.float32)
+
+
+_TABLES: dict = {}
+
+
+def tables(n_frames: int = 40):
+    """The static per-action tables for T = ``n_frames``, computed once (eagerly, even when
+    first asked for inside a trace)."""
+    if n_frames not in _TABLES:
+        with jax.ensure_compile_time_eval():
+            _TABLES[n_frames] = _static_tables(n_frames)
+    return _TABLES[n_frames]
+
+
+def action_features(belief, n_frames: int = 40):
+    """belief float32 [..., D_b] (the belief part of the observation) -> [..., 645, 29]."""
+    onehot, offsets, first_off = (jnp.asarray(t) for t in tables(n_frames))
+    tail = belief[..., -TAIL:]
+    batch = belief.shape[:-1]
+    scale = jnp.asarray(_SCALE)
+    cursor = (tail[..., 1:3] + 1.0) * scale                              # [..., 2] m
+    world = tail[..., 3:3 + N_PUCKS * 4].reshape(batch + (N_PUCKS, 4))
+    pos = (world[..., :2] + 1.0) * scale                                 # [..., 4, 2] m
+    end = clip_cursor(cursor[..., None, :] + offsets[:, -1])             # [..., A, 2]
+    start = clip_cursor(cursor[..., None, :] + first_off)                # [..., A, 2]
+    obj = jnp.asarray(np.arange(N_ACTIONS) % N_OBJECTS)
+    grabbed = onehot[:, 1:]                                              # [A, 4]
+    p_k = jnp.einsum("ak,...kd->...ad", grabbed, pos)                    # [..., A, 2]
+    has = (obj > 0).astype(jnp.float32)[:, None]                         # [A, 1]
+
+    def pull(c):
+        d = c - p_k
+        dist = jnp.sqrt(jnp.sum(jnp.square(d), -1, keepdims=True))
+        return jnp.concatenate([d / scale, dist / 3.0], -1) * has
+
+    def dists(x):  # [..., A, 2] -> distance to each puck [..., A, 4]
+        return jnp.sqrt(jnp.sum(jnp.square(x[..., :, None, :] - pos[..., None, :, :]), -1) + 1e-12)
+
+    shape = batch + (N_ACTIONS,)
+    feats = [jnp.broadcast_to(onehot, shape + (N_OBJECTS,)),
+             jnp.broadcast_to(offsets.reshape(N_ACTIONS, 8), shape + (8,)),
+             end / scale - 1.0, pull(start), pull(end), dists(end) / 3.0,
+             dists(p_k) / 3.0 * has]
+    out = jnp.concatenate(feats, axis=-1)
+    return out

@@ -1,0 +1,212 @@
+"""The belief-aware observation and the belief agent (model "belief"), at tiny settings."""
+
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from agents import dqn, replay as rb
+from agents.action_features import N_FEATURES, action_features
+from agents.config import make_config, make_env
+from agents.networks import make_network
+from experiments import train
+from experiments.runs import read_jsonl
+from physim import belief_obs, observer as O
+from physim.actions import decode_action, eased_kind, encode_action
+from physim.env import MAX_ACTIONS, PhysimEnv
+from physim.hypotheses import FORCE_PAIRS
+
+TINY = ["--model", "belief", "--hypotheses", "small:4x4", "--frames", "10",
+        "--chunk-episodes", "2", "--n-envs", "2", "--set", "batch_size=8",
+        "--set", "belief_width=32", "--no-progress"]
+
+
+def _tiny_cfg(task="mass", **kw):
+    return make_config("belief", task=task, hypotheses="small:4x4", n_frames=10, n_envs=2,
+                       batch_size=8, belief_width=32, chunk_episodes=2, **kw)
+
+
+@pytest.mark.parametrize("task", ["mass", "force"])
+def test_belief_part_equals_posterior_summary(task):
+    """obs = [frames | belief]: the frames equal the frames-only env's, and every belief block
+    equals what the observer's posterior says, recomputed here by plain sums over hypotheses."""
+    cfg = _tiny_cfg(task)
+    env, plain = make_env(cfg), make_env(make_config("paper", task=task,
+                                                     hypotheses="small:4x4", n_frames=10))
+    assert env.observation == "frames+belief" and plain.observation == "frames"
+    space = env.space
+    m, f = space.n_masses, space.n_forces
+    assert env.observation_size == plain.observation_size + belief_obs.belief_size(m, f)
+    state, pstate = env.reset_to(3), plain.reset_to(3)
+    for a in (7, 123, 644):
+        state, pstate = env.step(state, a), plain.step(pstate, a)
+    obs = np.asarray(state.obs)
+    assert obs.shape == (env.observation_size,)
+    np.testing.assert_array_equal(obs[:env.frames_size], np.asarray(pstate.obs))
+    b = obs[env.frames_size:]
+
+    summ = O.posterior_summary(state.info["belief"], m, f)
+    post = np.asarray(summ["posterior"], np.float64).reshape(m, f)
+    p_mass, p_force = post.sum(1), post.sum(0)
+    h_mass, h_force = float(summ["mass_entropy"]), float(summ["force_entropy"])
+    # per-puck / per-pair marginals by brute force over the hypotheses
+    f_mass = np.zeros((4, 3))
+    for i in range(m):
+        for k in range(4):
+            f_mass[k, int(space.masses[i, k]) - 1] += p_mass[i]
+    f_force = np.zeros((6, 3))
+    for j in range(f):
+        for q, (u, v) in enumerate(FORCE_PAIRS):
+            f_force[q, int(space.forces[j, u, v]) // 3 + 1] += p_force[j]
+    clip = lambda p, n: np.minimum(p * n, belief_obs.MARGINAL_CLIP)  # noqa: E731
+    if task == "mass":
+        want = [clip(p_mass, m), clip(p_force, f), [h_mass / math.log2(m)],
+                [h_force / math.log2(f)], f_mass.ravel(), f_force.ravel()]
+    else:
+        want = [clip(p_force, f), clip(p_mass, m), [h_force / math.log2(f)],
+                [h_mass / math.log2(m)], f_force.ravel(), f_mass.ravel()]
+    world = state.info["world"]
+    pos, vel = np.asarray(world.pos), np.asarray(world.vel)
+    cursor = np.asarray(state.info["cursor"])
+    want += [[3 / MAX_ACTIONS], cursor / [3.0, 2.0] - 1.0,
+             np.concatenate([pos / [3.0, 2.0] - 1.0, vel / 5.0], -1).ravel()]
+    off = cursor[None] - pos
+    want += [np.concatenate([off / [3.0, 2.0], np.linalg.norm(off, axis=-1)[:, None] / 3.0],
+                            -1).ravel()]
+    want = np.concatenate([np.asarray(w, np.float64).ravel() for w in want])
+    assert b.shape == want.shape
+    np.testing.assert_allclose(b, want, atol=2e-5)
+    # the marginals really moved away from the prior (the comparison is not vacuous)
+    assert np.abs(p_mass - 1 / m).max() > 1e-3
+
+
+def test_observation_errors():
+    with pytest.raises(ValueError, match="unknown observation"):
+        PhysimEnv("mass", observation="pixels")
+    net = make_network("belief", n_frames=10)
+    with pytest.raises(ValueError, match="frames\\+belief"):
+        net.init(jax.random.PRNGKey(0), jnp.zeros((160,)))
+
+
+def test_factored_head_adds_object_and_path_terms():
+    """Q of action a = obj + 5 * kind moves with the per-object and per-path heads exactly as
+    the flattening says: raising A_obj[2] raises every action with obj 2 by the same amount."""
+    net = make_network("belief", n_frames=10, belief_hidden=(16,), belief_head="factored")
+    obs = jax.random.normal(jax.random.PRNGKey(1), (200,))
+    params = net.init(jax.random.PRNGKey(0), obs)
+    names = sorted(params["params"])
+    assert len(names) == 5  # trunk, value, joint, object, path heads
+    q0 = net.apply(params, obs)
+    obj_head = [n for n in names if params["params"][n]["bias"].shape == (5,)][0]
+    bumped = jax.tree_util.tree_map(lambda x: x, params)
+    bumped["params"][obj_head]["bias"] = params["params"][obj_head]["bias"].at[2].add(1.0)
+    d = np.asarray(net.apply(bumped, obs) - q0)
+    a = np.arange(645)
+    np.testing.assert_allclose(d[a % 5 == 2], 1.0, atol=1e-5)
+    np.testing.assert_allclose(d[a % 5 != 2], 0.0, atol=1e-5)
+
+
+@pytest.mark.parametrize("head", ["plain", "factored", "actions"])
+def test_q_of_the_taken_action_equals_its_entry(head):
+    """net(obs, action) (what the loss uses) is net(obs)[action], for a batch."""
+    net = make_network("belief", n_frames=10, belief_hidden=(32,), belief_head=head)
+    env = make_env(_tiny_cfg())
+    obs = jax.vmap(env.reset_to)(jnp.arange(6)).obs
+    params = net.init(jax.random.PRNGKey(0), obs[0])
+    actions = jnp.asarray([0, 1, 99, 300, 643, 644])
+    q = net.apply(params, obs)
+    assert q.shape == (6, 645)
+    np.testing.assert_allclose(net.apply(params, obs, actions),
+                               np.asarray(q)[np.arange(6), np.asarray(actions)], rtol=1e-5,
+                               atol=1e-6)
+
+
+def test_action_features_follow_the_geometry():
+    """The features of a grab: its object one-hot, the pull from the path's last point to the
+    grabbed puck, the distance from that point to every puck, all as the docstring says."""
+    env = make_env(_tiny_cfg())
+    state = env.step(env.reset_to(2), 17)           # the cursor has moved off the corner
+    b = state.obs[env.frames_size:]
+    phi = np.asarray(action_features(b, 10))
+    assert phi.shape == (645, N_FEATURES)
+    pos = np.asarray(state.info["world"].pos)
+    cursor = np.asarray(state.info["cursor"])
+    a = encode_action(eased_kind("bounce-out", 2), 3)  # grab puck 3 (index 2)
+    _, path = decode_action(a, cursor, 10)
+    end = np.asarray(path[-1])
+    f = phi[a]
+    np.testing.assert_array_equal(f[:5], np.eye(5)[3])
+    np.testing.assert_allclose(f[13:15], end / [3, 2] - 1, atol=1e-5)
+    np.testing.assert_allclose(f[18:21], [*((end - pos[2]) / [3, 2]),
+                                          np.linalg.norm(end - pos[2]) / 3], atol=1e-5)
+    np.testing.assert_allclose(f[21:25], np.linalg.norm(end[None] - pos, axis=-1) / 3,
+                               atol=1e-5)
+    # no puck grabbed: the pull and puck-to-puck blocks are zero
+    assert not np.any(phi[encode_action(eased_kind("bounce-out", 2), 0)][15:21])
+    assert not np.any(phi[encode_action(eased_kind("bounce-out", 2), 0)][25:])
+
+
+def test_loss_falls_on_a_tiny_configuration():
+    """Real transitions from the tiny belief environment (random actions); 150 Adam steps on
+    them bring the TD loss well below its start."""
+    cfg = _tiny_cfg(learning_rate=1e-3)
+    env = make_env(cfg)
+    state = jax.vmap(env.reset_to)(jnp.arange(8))
+    keys = jax.random.split(jax.random.PRNGKey(0), 4)
+    step = jax.jit(jax.vmap(env.step))
+    batches = []
+    for k in keys:
+        a = jax.random.randint(k, (8,), 0, 645)
+        nxt = step(state, a)
+        batches.append(rb.Transitions(obs=state.obs, action=a, reward=nxt.reward,
+                                      next_obs=nxt.obs, done=nxt.done))
+        state = nxt
+    batch = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *batches)
+    assert float(jnp.std(batch.reward)) > 0.01
+    ts = dqn.create_train_state(cfg, jax.random.PRNGKey(1), env.observation_size)
+    update = jax.jit(lambda ts: dqn.update(cfg, ts, batch))
+    losses = []
+    for _ in range(150):
+        ts, loss = update(ts)
+        losses.append(float(loss))
+    assert losses[-1] < 0.3 * losses[0], (losses[0], losses[-1])
+
+
+def _train(out, *extra):
+    assert train.main(TINY + ["--out", str(out), *extra]) == 0
+
+
+def test_resume_equals_uninterrupted(tmp_path):
+    _train(tmp_path / "a", "--episodes", "6", "--seed", "1")
+    rows = read_jsonl(tmp_path / "a" / "metrics.jsonl")
+    assert [r["episode"] for r in rows] == list(range(6))
+    assert any(r["loss"] is not None for r in rows)
+    cfg = json.loads((tmp_path / "a" / "config.json").read_text())
+    assert cfg["model"] == "belief" and cfg["preset"] == "belief"
+    d = tmp_path / "r"
+    _train(d, "--episodes", "3", "--seed", "1")
+    assert train.main(["--resume", "--seed", "1", "--episodes", "6", "--out", str(d),
+                       "--no-progress"]) == 0
+    assert (d / "metrics.jsonl").read_bytes() == (tmp_path / "a" / "metrics.jsonl").read_bytes()
+
+
+def test_seeds_equal_single_seed_runs(tmp_path):
+    """--seeds 2 (one vmapped program) gives each seed the run it has alone, to float
+    tolerance: same conditions, episode lengths and bits, losses within 1e-4 relative."""
+    _train(tmp_path / "s", "--episodes", "4", "--seed", "5", "--seeds", "2")
+    for s in (5, 6):
+        _train(tmp_path / f"one{s}", "--episodes", "4", "--seed", str(s))
+        both = read_jsonl(tmp_path / "s" / f"seed_{s}" / "metrics.jsonl")
+        alone = read_jsonl(tmp_path / f"one{s}" / "metrics.jsonl")
+        assert len(both) == len(alone) == 4
+        for x, y in zip(both, alone):
+            key = ("condition", "steps", "seed")
+            assert [x[k] for k in key] == [y[k] for k in key]
+            assert x["target_bits"] == pytest.approx(y["target_bits"], abs=1e-5)
+            if y["loss"] is None:
+                assert x["loss"] is None
+            else:
+                assert x["loss"] == pytest.approx(y["loss"], rel=1e-4, abs=1e-7)
