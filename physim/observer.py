@@ -83,6 +83,9 @@ class ObserverConfig:
     var_speed, var_angle: the variances sigma_m^2 and sigma_phi^2 of Eq. 1.
     pooling: "product" (paper Eq. 1) or "mean" (reference; see the module docstring).
     n_frames: frames per action, T.
+    prune: simulate only the hypotheses within :data:`PRUNE_MARGIN` nats of the most
+        probable one (default; see "Pruning" in the module docstring); False simulates all H
+        every action, the full computation, for comparison.
     """
 
     resync_frames: int = 10
@@ -91,8 +94,11 @@ class ObserverConfig:
     var_angle: float = 0.6542066
     pooling: str = "product"
     n_frames: int = 40
+    prune: bool = True
 
     def __post_init__(self):
+        if not isinstance(self.prune, (bool, np.bool_)):
+            raise ValueError(f"ObserverConfig.prune must be a bool, got {self.prune!r}")
         if self.pooling not in POOLINGS:
             raise ValueError(f"ObserverConfig.pooling must be one of {POOLINGS}, "
                              f"got {self.pooling!r}")
@@ -326,6 +332,186 @@ def simulate_windows(cfg_world: WorldConfig, cfg_obs: ObserverConfig, world_stat
     return _simulate_fn(cfg_world, cfg_obs.window_frames)(*args)
 
 
+# --- pruning: only the hypotheses that can still matter --------------------------------------
+
+PRUNE_MARGIN = 30.0
+"""Nats: with ``ObserverConfig.prune`` an action simulates only the hypotheses whose log
+posterior is within this margin of the largest. A hypothesis further behind holds less than
+e^-30 = 9.4e-14 of the posterior; all of them together (at most H - 1 = 1,023) less than
+1e-10, four orders of magnitude under the 1e-6 total variation the marginals must keep
+(the margin that keeps the bound (H - 1) e^-margin under 1e-6 is 20.8 nats at H = 1,024)."""
+
+PRUNE_BLOCK_WORLDS = 1024
+"""Hypothesis worlds per physics call of the pruned path (its static buffer capacity)."""
+
+
+def _observed_windows(cfg: WorldConfig, window: int, world: PuckState, true_masses, true_forces,
+                      obj, path):
+    """The observed worlds alone, window by window: world [E, 4, 2] (impulses [E, ...]) ...
+    path [E, T, 2]. Returns (final world [E], window starts PuckState [W, E, ...] (the state
+    each window's hypotheses restart from, impulses included), pos, vel [E, T, 4, 2])."""
+    e, n_frames = path.shape[:2]
+    if e == 1:  # XLA compiles a batch of one world differently: float rounding would differ
+        two = lambda a: jnp.concatenate([a, a], 0)  # noqa: E731
+        final, starts, pos, vel = _observed_windows(
+            cfg, window, jax.tree_util.tree_map(two, world), two(true_masses),
+            two(true_forces), two(obj), two(path))
+        return jax.tree_util.tree_map(lambda a: a[:1], final), jax.tree_util.tree_map(
+            lambda a: a[:, :1], starts), pos[:1], vel[:1]
+    cfg_run = dataclasses.replace(cfg, block_size=e)
+    n_full, rest = divmod(n_frames, window)
+
+    def run_window(s: PuckState, pw):  # pw [E, R, 2]
+        final, (pos, vel) = rollout_flat(cfg_run, s, true_masses, true_forces, obj, pw)
+        return final, (s, pos, vel)  # pos, vel [R, E, 4, 2]
+
+    paths = path[:, :n_full * window].reshape(e, n_full, window, 2).swapaxes(0, 1)
+    s, (starts, pos, vel) = jax.lax.scan(run_window, world, paths)
+    # [W, R, E, 4, 2] -> [E, W * R, 4, 2]
+    pos = jnp.moveaxis(pos, 2, 0).reshape(e, n_full * window, N_PUCKS, 2)
+    vel = jnp.moveaxis(vel, 2, 0).reshape(e, n_full * window, N_PUCKS, 2)
+    if rest:
+        start = s
+        s, (_, p2, v2) = run_window(s, path[:, n_full * window:])
+        starts = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]], 0),
+                                        starts, start)
+        pos = jnp.concatenate([pos, jnp.swapaxes(p2, 0, 1)], 1)
+        vel = jnp.concatenate([vel, jnp.swapaxes(v2, 0, 1)], 1)
+    return s, starts, pos, vel
+
+
+def _alive(log_prior):
+    """bool [..., H]: the hypotheses within PRUNE_MARGIN nats of the largest log posterior."""
+    top = jnp.max(log_prior, axis=-1, keepdims=True)
+    return log_prior >= top - jnp.float32(PRUNE_MARGIN)
+
+
+def _pruned_flat(cfg: WorldConfig, cfg_obs: ObserverConfig, world: PuckState, true_masses,
+                 true_forces, obj, path, hyp_masses, hyp_forces, log_prior):
+    """Flat episodes as in :func:`_simulate_flat`, plus log_prior [E, H] (normalised or not).
+
+    Returns (final world [E] with impulses, observation [E, T, 4, 4], log-likelihood [E, H],
+    alive bool [E, H]). Alive hypotheses get exactly the log-likelihood of the full
+    computation (same physics per world, same features, same order of the sums); the others
+    (pruned) get the smallest log-likelihood of their episode's alive ones.
+
+    Layout: the E observed worlds run first, alone (W windows; the state at each window's
+    start is kept). Then every (episode, window, alive hypothesis) is one world of R frames
+    from that window's observed start: all windows' hypotheses are independent once the
+    observed worlds are known. They are taken in episode, window, hypothesis order,
+    ``PRUNE_BLOCK_WORLDS`` at a time, in a ``lax.while_loop`` that runs only as many blocks as
+    there are alive worlds (over all episodes and windows together), each block one
+    ``rollout_flat`` of a static size; errors are scattered back into [E, W, H, 4] buffers.
+    """
+    e, h = hyp_masses.shape[:2]
+    window = cfg_obs.window_frames
+    n_windows = cfg_obs.n_windows
+    n_frames = path.shape[1]
+    final, starts, pos, vel = _observed_windows(cfg, window, world, true_masses, true_forces,
+                                                obj, path)
+    observation = observation_features(pos, vel)
+
+    # the last window may be shorter: pad to W * R frames; frames past T do not count (the
+    # physics is causal, so the frames before them are unchanged)
+    pad = n_windows * window - n_frames
+    if pad:
+        path = jnp.concatenate([path, jnp.repeat(path[:, -1:], pad, 1)], 1)
+        vel = jnp.concatenate([vel, jnp.repeat(vel[:, -1:], pad, 1)], 1)
+    path_w = path.reshape(e, n_windows, window, 2)
+    vel_w = vel.reshape(e, n_windows, window, N_PUCKS, 2)
+    lengths = jnp.asarray([min(window, n_frames - w * window) for w in range(n_windows)],
+                          jnp.int32)
+
+    alive = _alive(log_prior)  # [E, H]
+    n = e * n_windows * h
+    rows = jnp.broadcast_to(alive[:, None, :], (e, n_windows, h)).reshape(n)
+    blk = max(2, min(PRUNE_BLOCK_WORLDS, n))  # not one world: see _observed_windows
+    n_blocks = -(-n // blk)
+    count = jnp.sum(rows, dtype=jnp.int32)
+    slot = jnp.cumsum(rows, dtype=jnp.int32) - 1
+    order = jnp.full((n_blocks * blk,), n, jnp.int32).at[jnp.where(rows, slot, n_blocks * blk)
+                                                         ].set(jnp.arange(n, dtype=jnp.int32),
+                                                               mode="drop")
+    cfg_blk = dataclasses.replace(cfg, block_size=blk)
+
+    def body(carry):
+        k, sq_speed, sq_angle = carry
+        idx = jax.lax.dynamic_slice(order, (k * blk,), (blk,))
+        i = jnp.minimum(idx, n - 1)  # padding reads a real row; its results are dropped
+        ei, wi, hi = i // (n_windows * h), (i // h) % n_windows, i % h
+        s0 = jax.tree_util.tree_map(lambda a: a[wi, ei], starts)
+        _, (_, v) = rollout_flat(cfg_blk, s0, hyp_masses[ei, hi], hyp_forces[ei, hi], obj[ei],
+                                 path_w[ei, wi])  # v [R, B, 4, 2]
+        m, phi = speed_direction(v)  # [R, B, 4]
+        m_o, phi_o = speed_direction(jnp.moveaxis(vel_w[ei, wi], 1, 0))
+        counted = (jnp.arange(window)[:, None] < lengths[wi][None, :])[..., None]  # [R, B, 1]
+        d_speed = jnp.where(counted, jnp.square(m - m_o), 0.0)
+        d_angle = jnp.where(counted, jnp.square(wrap_angle(phi - phi_o)), 0.0)
+        # frames summed one after another, as _window_errors does (adding zeros is exact)
+        ss = functools.reduce(jnp.add, [d_speed[r] for r in range(window)])
+        sa = functools.reduce(jnp.add, [d_angle[r] for r in range(window)])
+        return (k + 1, sq_speed.at[idx].set(ss, mode="drop"),
+                sq_angle.at[idx].set(sa, mode="drop"))
+
+    zeros = jnp.zeros((n, N_PUCKS), jnp.float32)
+    _, sq_speed, sq_angle = jax.lax.while_loop(lambda c: c[0] * blk < count, body,
+                                               (jnp.int32(0), zeros, zeros))
+    shape = (e, n_windows, h, N_PUCKS)
+    log_lik = pool_log_likelihood(cfg_obs, sq_speed.reshape(shape), sq_angle.reshape(shape))
+    floor = jnp.min(jnp.where(alive, log_lik, jnp.inf), axis=-1, keepdims=True)
+    return final, observation, jnp.where(alive, log_lik, floor), alive
+
+
+_PRUNED_TRAILING = _IN_TRAILING + (1,)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _pruned_any(cfg: WorldConfig, cfg_obs: ObserverConfig, world, true_masses, true_forces,
+                obj, path, hyp_masses, hyp_forces, log_prior):
+    """_pruned_flat for any leading episode axes (numpy broadcasting between arguments)."""
+    args = (world, true_masses, true_forces, obj, path, hyp_masses, hyp_forces, log_prior)
+    batch, flat = flatten_batch(args, jax.tree_util.tree_leaves(_PRUNED_TRAILING))
+    out = _pruned_flat(cfg, cfg_obs, *flat)
+    return jax.tree_util.tree_map(lambda a: a.reshape(batch + a.shape[1:]), out)
+
+
+@functools.lru_cache(maxsize=None)
+def _pruned_fn(cfg: WorldConfig, cfg_obs: ObserverConfig):
+    """_pruned_any with the vmap rule of :func:`_simulate_fn` (a vmapped call is the same call
+    with one more episode axis, so the alive count and the block loop span all episodes)."""
+    return self_batching(functools.partial(_pruned_any, cfg, cfg_obs),
+                         jax.tree_util.tree_leaves(_PRUNED_TRAILING))
+
+
+def simulate_log_likelihood(cfg_world: WorldConfig, cfg_obs: ObserverConfig,
+                            world_state: PuckState, true_masses, true_forces, obj, path,
+                            hyp_masses, hyp_forces, log_prior):
+    """The physics and log-likelihoods of one action (traceable), pruned if ``cfg_obs.prune``.
+
+    Arguments as :func:`simulate_windows`, plus log_prior [..., H], the log posterior before
+    the action (it decides which hypotheses are simulated). Returns (world state after the T
+    frames [...] with impulses, observation [..., T, 4, 4], log-likelihood [..., H]).
+
+    With ``prune=False`` this is :func:`simulate_windows` and :func:`pool_log_likelihood`.
+    With ``prune=True`` the hypotheses more than :data:`PRUNE_MARGIN` nats behind the largest
+    entry of ``log_prior`` are not simulated; they get the smallest log-likelihood among the
+    simulated ones of their episode, which keeps them at or below where they were, both
+    relative to the most probable hypothesis and, after renormalisation, in absolute terms
+    (see "Pruning" in the module docstring).
+    """
+    if not cfg_obs.prune or jnp.shape(hyp_masses)[-2] == 0:
+        final, observation, sq_speed, sq_angle = simulate_windows(
+            cfg_world, cfg_obs, world_state, true_masses, true_forces, obj, path, hyp_masses,
+            hyp_forces)
+        return final, observation, _pool_jit(cfg_obs, sq_speed, sq_angle)
+    args = (world_state.with_solver_state(), jnp.asarray(true_masses, jnp.float32),
+            jnp.asarray(true_forces, jnp.float32), jnp.asarray(obj, jnp.int32),
+            jnp.asarray(path, jnp.float32), jnp.asarray(hyp_masses, jnp.float32),
+            jnp.asarray(hyp_forces, jnp.float32), jnp.asarray(log_prior, jnp.float32))
+    final, observation, log_lik, _ = _pruned_fn(cfg_world, cfg_obs)(*args)
+    return final, observation, log_lik
+
+
 # --- likelihood, posterior, entropies -----------------------------------------------------
 
 
@@ -338,6 +524,9 @@ def pool_log_likelihood(cfg_obs: ObserverConfig, sq_speed, sq_angle):
     # "mean": per window, log of the mean over pucks of the per-puck likelihood
     per_window = jax.nn.logsumexp(per_puck, axis=-1) - jnp.float32(math.log(N_PUCKS))
     return jnp.sum(per_window, axis=-2)
+
+
+_pool_jit = jax.jit(pool_log_likelihood, static_argnums=0)
 
 
 def update_posterior(log_posterior, log_likelihood):
@@ -381,10 +570,8 @@ def map_hypothesis(obs_state: ObserverState):
     return jnp.argmax(obs_state.log_posterior, axis=-1).astype(jnp.int32)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 2))
-def _belief_step(cfg_obs: ObserverConfig, n_masses: int, n_forces: int, obs_state, sq_speed,
-                 sq_angle):
-    log_lik = pool_log_likelihood(cfg_obs, sq_speed, sq_angle)
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _belief_step(n_masses: int, n_forces: int, obs_state, log_lik):
     new = _summarise(update_posterior(obs_state.log_posterior, log_lik), n_masses, n_forces,
                      obs_state.n_updates + 1)
     info = dict(
@@ -432,11 +619,10 @@ def observe_action(cfg_world: WorldConfig, cfg_obs: ObserverConfig, space: Space
     chex.assert_shape(space.forces, (space.size, N_PUCKS, N_PUCKS))
     chex.assert_shape(obs_state.log_posterior, (..., space.size))
     chex.assert_shape(path, (..., cfg_obs.n_frames, 2))
-    final, observation, sq_speed, sq_angle = simulate_windows(
+    final, observation, log_lik = simulate_log_likelihood(
         cfg_world, cfg_obs, world_state, true_masses, true_forces, obj, path, space.masses,
-        space.forces)
-    new_state, info = _belief_step(cfg_obs, space.n_masses, space.n_forces, obs_state, sq_speed,
-                                   sq_angle)
+        space.forces, obs_state.log_posterior)
+    new_state, info = _belief_step(space.n_masses, space.n_forces, obs_state, log_lik)
     info["observation"] = observation
     return new_state, final, info
 
