@@ -9,8 +9,10 @@ where p_{a,h} is the posterior the Bayesian observer would hold after action a i
 were the truth: the true world is simulated under h from the current world state (warm-start
 impulses included) along a's cursor path, and *all* H hypotheses are scored against it with
 the observer's own update (same resync windows, likelihood and pooling: the physics is
-``physim.observer.simulate_windows`` and the update is ``pool_log_likelihood`` /
-``update_posterior`` / ``marginals`` / ``entropy_bits``, exactly what ``observe_action`` does).
+``physim.observer.simulate_log_likelihood`` and the update is ``update_posterior`` /
+``marginals`` / ``entropy_bits``, exactly what ``observe_action`` does, pruning included: with
+``ObserverConfig.prune`` (the default) only the hypotheses within ``PRUNE_MARGIN`` nats of the
+most probable one are simulated, for every candidate and truth).
 So ``H_target(p) - H_target(p_{a,h})`` is, bit for bit up to float reassociation, the reward
 the environment would pay for a if h were the truth (the tests check this). The planner plays
 argmax_a G(a): greedy (one step ahead), not a multi-step plan.
@@ -57,7 +59,9 @@ actions to 95% (random 10.0; Welch p = 1.4e-4), force 4.3 (random 9.15; p = 4.3e
 solved, 4.90 / 4.91 target bits per game.
 
 Cost. One call costs C * K * (H + 1) world-rollouts of T frames (each (candidate, truth) pair
-is one observer episode of H + 1 worlds). Candidates are scored ``chunk`` at a time
+is one observer episode of H + 1 worlds), or C * K * (1 + A) with pruning, A the hypotheses
+alive in the current belief (a pruned truth, possible only when fewer than K are alive,
+carries a weight under e^-30 and its pair's gain is not exact). Candidates are scored ``chunk`` at a time
 (``lax.map``) to bound memory; under ``jax.vmap`` over games the physics stays one flat batch
 (physim's custom vmap rule). :func:`eig_policy` by default plans the batched games one after
 another and skips finished ones (``lax.cond``), so a game that is done costs nothing while the
@@ -184,10 +188,11 @@ def _pair_gains(cfg_world, cfg_obs, space: O.SpaceArrays, target, belief, world,
     obj, path = jax.vmap(lambda a: decode_action(a, cursor, cfg_obs.n_frames))(actions)
     true_m = space.masses[truths][None]  # [1, K, 4]
     true_f = space.forces[truths][None]  # [1, K, 4, 4]
-    _, _, sq_speed, sq_angle = O.simulate_windows(
+    # pruned as the observer prunes (cfg_obs.prune): the hypotheses far behind in the current
+    # belief are not simulated, for every candidate and truth alike
+    _, _, log_lik = O.simulate_log_likelihood(
         cfg_world, cfg_obs, world, true_m, true_f, obj[:, None], path[:, None],
-        space.masses, space.forces)  # [C, K, W, H, 4] each
-    log_lik = O.pool_log_likelihood(cfg_obs, sq_speed, sq_angle)  # [C, K, H]
+        space.masses, space.forces, belief.log_posterior)  # [C, K, H]
     new_lp = O.update_posterior(belief.log_posterior, log_lik)
     log_mass, log_force = O.marginals(new_lp, space.n_masses, space.n_forces)
     after = O.entropy_bits(log_mass if target == "mass" else log_force)  # [C, K]
