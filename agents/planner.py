@@ -58,14 +58,15 @@ it. Cost decides the default: on the 2-core CPU the 20 test games of a task (ref
 actions to 95% (random 10.0; Welch p = 1.4e-4), force 4.3 (random 9.15; p = 4.3e-5), every game
 solved, 4.90 / 4.91 target bits per game.
 
-Cost. One call costs C * K * (H + 1) world-rollouts of T frames (each (candidate, truth) pair
-is one observer episode of H + 1 worlds), or C * K * (1 + A) with pruning, A the hypotheses
-alive in the current belief (a pruned truth, possible only when fewer than K are alive,
-carries a weight under e^-30 and its pair's gain is not exact). Candidates are scored ``chunk`` at a time
-(``lax.map``) to bound memory; under ``jax.vmap`` over games the physics stays one flat batch
-(physim's custom vmap rule). :func:`eig_policy` by default plans the batched games one after
-another and skips finished ones (``lax.cond``), so a game that is done costs nothing while the
-slowest one plays on (``skip_done=False``: vmapped over all games).
+Cost. One call costs C * K * (H + 1) world-rollouts of T frames (each (candidate, truth)
+pair is one observer episode of H + 1 worlds), or C * K * (1 + A) with pruning, A the
+hypotheses alive in the current belief (a pruned truth, possible only when fewer than K are
+alive, carries a weight under e^-24 and its pair's gain is not exact). Candidates are
+scored ``chunk`` at a time (``lax.map``) to bound memory; under ``jax.vmap`` over games the
+physics stays one flat batch (physim's custom vmap rule). :func:`eig_policy` by default plans
+the batched games one after another and skips finished ones (``lax.cond``), so a game that is
+done costs nothing while the slowest one plays on (``skip_done=False``: vmapped over all
+games).
 
 Devices. :func:`eig_policy` splits the candidate axis over the local devices
 (:func:`agents.sharding.planner_mesh`: the largest number d of devices that divides the

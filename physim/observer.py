@@ -33,15 +33,53 @@ broadcast); under ``jax.vmap`` the physics uses its own batching rule (the batch
 as ``physim.stepper`` does) so that vmapping over episodes stays one flat physics batch with
 real branches.
 
+Pruning (``ObserverConfig.prune``, on by default; ``prune=False`` is the full computation).
+An action simulates only the hypotheses whose log posterior is within ``PRUNE_MARGIN`` = 24
+nats of the largest; the others keep a log posterior that cannot rise again. Why this is
+exact: the observed world is simulated by this same stepper, and every hypothesis restarts
+from the observed state at each window, so the true hypothesis reproduces the observation bit
+for bit and scores log-likelihood 0, while every other score is <= 0 (a negative sum of
+squares; with ``pooling="mean"`` the log of a mean of numbers <= 1). By induction the truth
+always holds the largest log posterior (the uniform prior ties everything), so the gap
+max - log p(h) of any hypothesis can only grow, and one more than the margin behind stays
+behind for good, holding under e^-24 of the most probable one's mass. Pruned hypotheses get the smallest
+log-likelihood among their episode's simulated ones, which keeps them at or below where they
+were, both relative to the maximum (the truth gains 0, they gain <= 0) and in absolute terms
+after renormalisation (log Z >= that floor). Exact and pruned posteriors then agree on the
+alive hypotheses up to the normaliser, and differ on the pruned ones by less than their mass:
+total variation (hence of each marginal) <= 1.5 (H - 1) e^-24 = 5.8e-8 for H = 1,024, a
+reward's difference < 3.5e-6 bits (see PRUNE_MARGIN); float32 rounding of the features (ulps of a speed) dominates what is
+measured (docs/observer_pruning.md). A truth that is itself pruned can only arise in the
+planner, for a truth drawn from the top K of a belief with fewer than K alive: its weight is
+under e^-24 and its pair's gain is not exact.
+
+When it does not hold. With ``pooling="mean"`` the argument still holds, but the likelihood
+is flat (a window costs at most log 4 nats if one puck is matched), so gaps grow slowly and
+pruning saves little. If observations came from another engine (pybox2d, real data, noise)
+or the truth were not one of the hypotheses, no hypothesis would score exactly 0, the
+maximum could move, and a hypothesis 24 nats behind could catch up: pruning would then be
+an approximation; use ``prune=False``. Within physim the observed world is always this
+stepper's, and the environment's truth is always one of the hypotheses.
+
+How it runs (:func:`_pruned_flat`): the E observed worlds first, alone, window by window;
+then every (episode, window, alive hypothesis) is one independent world of R frames from
+that window's observed start, taken ``PRUNE_BLOCK_WORLDS`` = 1,024 at a time (static buffer
+capacity) in a ``lax.while_loop`` that runs only as many physics calls as there are alive
+worlds over all episodes and windows, so a vmapped step (training's E episodes, evaluation's
+games, the planner's truths x candidates) shrinks with the sum of its episodes' alive counts,
+not with the largest. Alive hypotheses get the full computation's log-likelihoods up to float
+rounding (same physics per world; the same sums).
+
 Public API:
 
 * :class:`ObserverConfig` (frozen, static), :class:`SpaceArrays` (hypotheses as arrays),
   :class:`ObserverState` (posterior and cached entropies);
 * :func:`space_arrays`, :func:`init_observer`, :func:`observe_passive`, :func:`observe_action`,
-  :func:`target_rewards`, :func:`check_target`;
+  :func:`target_rewards`, :func:`check_target`; :data:`PRUNE_MARGIN`;
 * building blocks: :func:`speed_direction`, :func:`wrap_angle`, :func:`observation_features`,
-  :func:`simulate_windows`, :func:`pool_log_likelihood`, :func:`update_posterior`,
-  :func:`marginals`, :func:`entropy_bits`, :func:`posterior_summary`, :func:`map_hypothesis`.
+  :func:`simulate_windows`, :func:`simulate_log_likelihood`, :func:`pool_log_likelihood`,
+  :func:`update_posterior`, :func:`marginals`, :func:`entropy_bits`, :func:`posterior_summary`,
+  :func:`map_hypothesis`.
 """
 
 from __future__ import annotations
@@ -334,12 +372,16 @@ def simulate_windows(cfg_world: WorldConfig, cfg_obs: ObserverConfig, world_stat
 
 # --- pruning: only the hypotheses that can still matter --------------------------------------
 
-PRUNE_MARGIN = 30.0
+PRUNE_MARGIN = 24.0
 """Nats: with ``ObserverConfig.prune`` an action simulates only the hypotheses whose log
 posterior is within this margin of the largest. A hypothesis further behind holds less than
-e^-30 = 9.4e-14 of the posterior; all of them together (at most H - 1 = 1,023) less than
-1e-10, four orders of magnitude under the 1e-6 total variation the marginals must keep
-(the margin that keeps the bound (H - 1) e^-margin under 1e-6 is 20.8 nats at H = 1,024)."""
+e^-24 = 3.8e-11 of the most probable one's mass, all of them together (at most H - 1 = 1,023)
+less than 3.9e-8. The pruned and full posteriors then differ by at most 1.5 x that in total
+variation (5.8e-8, so does each marginal: the requirement is 1e-6), and a marginal's entropy
+(32 cells) by at most T log2(31) + h2(T) = 1.8e-6 bits (Fannes-Audenaert, T the total
+variation), a reward, the difference of two entropies, by 3.5e-6 bits (requirement 1e-5).
+The smallest margin meeting both at H = 1,024 is 22.9 nats; 20 nats would not guarantee
+them. Each nat more keeps about 2% more of the hypotheses alive under random play."""
 
 PRUNE_BLOCK_WORLDS = 1024
 """Hypothesis worlds per physics call of the pruned path (its static buffer capacity)."""

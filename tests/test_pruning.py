@@ -134,4 +134,8 @@ def test_prune_config():
     assert O.ObserverConfig(prune=False) != O.ObserverConfig()
     with pytest.raises(ValueError, match="prune"):
         O.ObserverConfig(prune="yes")
-    assert 20.8 < O.PRUNE_MARGIN  # (H - 1) e^-margin under 1e-6 at H = 1,024
+    # the bounds of PRUNE_MARGIN's docstring at H = 1,024: total variation 1.5 (H - 1) e^-m
+    # under 1e-6, a reward (two marginal entropies, 32 cells) within 1e-5 bits
+    tv = 1.5 * 1023 * np.exp(-O.PRUNE_MARGIN)
+    bits = tv * np.log2(31) + tv * np.log2(1 / tv) - (1 - tv) * np.log2(1 - tv)
+    assert tv < 1e-6 and 2 * bits < 1e-5
