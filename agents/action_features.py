@@ -11,7 +11,7 @@ belief observation's cursor and puck state (the last entries of
 generalise between actions that do alike, instead of learning each of 645 outputs from its own
 few samples.
 
-Per action (float32, about in [-1, 1]), :data:`N_FEATURES` = 29:
+Per action (float32, about in [-1, 1]), :data:`N_FEATURES` = 34:
 
 * object one-hot (5);
 * the path's offsets from the cursor at progress 1/4, 1/2, 3/4 and 1, before clipping (8): its
@@ -20,7 +20,9 @@ Per action (float32, about in [-1, 1]), :data:`N_FEATURES` = 29:
 * for the grabbed puck (zeros when none): cursor minus puck at the path's first and last point,
   (dx / 3, dy / 2) and distance / 3 for each (6);
 * distance / 3 from the path's end point to each puck (4);
-* distance / 3 from the grabbed puck to each puck (4; zeros when none).
+* distance / 3 from the grabbed puck to each puck (4; zeros when none);
+* what is still unknown about the grabbed puck: its mass entropy (1) and the force entropy of
+  its pair with each puck (4; zeros for itself and when none), bits / log2(3).
 """
 
 from __future__ import annotations
@@ -30,12 +32,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from physim.actions import N_ACTIONS, N_OBJECTS, action_offsets, clip_cursor
-from physim.hypotheses import N_PUCKS
+from physim.hypotheses import FORCE_PAIRS, N_PUCKS
 
-N_FEATURES = 29
-TAIL = 1 + 2 + N_PUCKS * 4 + N_PUCKS * 3
+N_FEATURES = 34
+TAIL = 1 + 2 + N_PUCKS * 4 + N_PUCKS * 3 + N_PUCKS + len(FORCE_PAIRS)
 """The belief observation's last entries this reads: actions taken, cursor, the pucks' state,
-the cursor's offset from each puck (physim.belief_obs)."""
+the cursor's offset from each puck, the entropy left per puck and pair (physim.belief_obs)."""
+
+# PAIR_OF[k, j]: the index in FORCE_PAIRS of the pair {k, j} (-1 on the diagonal)
+PAIR_OF = -np.ones((N_PUCKS, N_PUCKS), np.int64)
+for _q, (_i, _j) in enumerate(FORCE_PAIRS):
+    PAIR_OF[_i, _j] = PAIR_OF[_j, _i] = _q
 
 _SCALE = np.array([3.0, 2.0], np.float32)
 
@@ -73,6 +80,11 @@ def action_features(belief, n_frames: int = 40):
     cursor = (tail[..., 1:3] + 1.0) * scale                              # [..., 2] m
     world = tail[..., 3:3 + N_PUCKS * 4].reshape(batch + (N_PUCKS, 4))
     pos = (world[..., :2] + 1.0) * scale                                 # [..., 4, 2] m
+    unknown = tail[..., 3 + N_PUCKS * 7:]                               # [..., 4 + 6]
+    h_mass, h_pair = unknown[..., :N_PUCKS], unknown[..., N_PUCKS:]
+    # per puck k: its pair entropies with each puck j, [..., 4, 4] (0 on the diagonal)
+    pair_idx = jnp.asarray(np.maximum(PAIR_OF, 0))
+    h_kj = jnp.where(jnp.asarray(PAIR_OF >= 0), h_pair[..., pair_idx], 0.0)
     end = clip_cursor(cursor[..., None, :] + offsets[:, -1])             # [..., A, 2]
     start = clip_cursor(cursor[..., None, :] + first_off)                # [..., A, 2]
     obj = jnp.asarray(np.arange(N_ACTIONS) % N_OBJECTS)
@@ -89,9 +101,10 @@ def action_features(belief, n_frames: int = 40):
         return jnp.sqrt(jnp.sum(jnp.square(x[..., :, None, :] - pos[..., None, :, :]), -1) + 1e-12)
 
     shape = batch + (N_ACTIONS,)
+    unknown_k = jnp.concatenate([h_mass[..., :, None], h_kj], -1)      # [..., 4, 5]
     feats = [jnp.broadcast_to(onehot, shape + (N_OBJECTS,)),
              jnp.broadcast_to(offsets.reshape(N_ACTIONS, 8), shape + (8,)),
              end / scale - 1.0, pull(start), pull(end), dists(end) / 3.0,
-             dists(p_k) / 3.0 * has]
+             dists(p_k) / 3.0 * has, jnp.einsum("ak,...kf->...af", grabbed, unknown_k)]
     out = jnp.concatenate(feats, axis=-1)
     return out

@@ -23,10 +23,14 @@ actions taken                        1      n / 24
 cursor                               2      (x / 3 - 1, y / 2 - 1)
 pucks at the end of the last action  16     per puck (x / 3 - 1, y / 2 - 1, vx / 5, vy / 5)
 cursor relative to each puck         12     per puck ((cx - x) / 3, (cy - y) / 2, distance / 3)
+what is still unknown, per puck and  10     entropy of each puck's mass marginal, then of each
+pair                                        pair's force marginal (pairs as above), bits /
+                                            log2(3); always mass first, whatever the target
 ===================================  =====  ================================================
 
-So D_b = M + F + 2 + 30 + 1 + 2 + 16 + 12 = 127 on the reference space (M = F = 32), and
-``obs`` has 767 entries. "Target" is the task's property (mass for ``physim_mass``). The factor
+So D_b = M + F + 2 + 30 + 1 + 2 + 16 + 12 + 10 = 137 on the reference space (M = F = 32), and
+``obs`` has 777 entries. The last 41 entries (from "actions taken" on) have the same layout on
+every space and task, so a network can read them without knowing M, F or the target. "Target" is the task's property (mass for ``physim_mass``). The factor
 marginals are fixed linear maps of the 32-way marginals, and the cursor's offsets are
 differences of other entries (they add nothing a network could not compute), but they name
 what an experiment acts on: the per-puck and per-pair uncertainty, and how hard grabbing each
@@ -77,8 +81,10 @@ def factor_indicators(space: HypothesisSpace) -> tuple[np.ndarray, np.ndarray]:
 
 
 def belief_size(n_masses: int, n_forces: int) -> int:
-    """D_b, the number of belief features (127 for the reference 32 x 32 space)."""
-    return (n_masses + n_forces) + 2 + N_PUCKS * 3 + len(FORCE_PAIRS) * 3 + 1 + 2 + N_PUCKS * 7
+    """D_b, the number of belief features (137 for the reference 32 x 32 space)."""
+    n_pairs = len(FORCE_PAIRS)
+    return (n_masses + n_forces) + 2 + N_PUCKS * 3 + n_pairs * 3 + 1 + 2 + N_PUCKS * 7 + (
+        N_PUCKS + n_pairs)
 
 
 def belief_features(target: str, log_posterior, n_masses: int, n_forces: int, mass_ind,
@@ -109,6 +115,12 @@ def belief_features(target: str, log_posterior, n_masses: int, n_forces: int, ma
     dist = jnp.sqrt(jnp.sum(jnp.square(offset), axis=-1, keepdims=True))
     rel = jnp.concatenate([offset / scale_xy, dist / 3.0], axis=-1).reshape(
         batch + (N_PUCKS * 3,))
+    def factor_entropy(f, n):  # [..., n * 3] probabilities -> [..., n] entropies / log2(3)
+        p = f.reshape(f.shape[:-1] + (n, 3))
+        h = -jnp.sum(jnp.where(p > 0, p * jnp.log2(jnp.maximum(p, 1e-30)), 0.0), axis=-1)
+        return h / jnp.float32(math.log2(3.0))
+
+    unknown = [factor_entropy(f_mass, N_PUCKS), factor_entropy(f_force, len(FORCE_PAIRS))]
     blocks += [jnp.asarray(n_actions, jnp.float32)[..., None] / MAX_ACTIONS_SCALE,
-               cursor / scale_xy - 1.0, world, rel]
+               cursor / scale_xy - 1.0, world, rel, *unknown]
     return jnp.concatenate([jnp.asarray(b, jnp.float32) for b in blocks], axis=-1)

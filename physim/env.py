@@ -17,8 +17,8 @@ Observation: ``state.obs`` is float32 [640], the last action's (or the passive w
 [T=40, 4 pucks, (m, phi in [0, 2 pi), x, y)] flattened in C order; the unflattened [40, 4, 4]
 array is ``state.info["observation"]``. With ``observation="frames+belief"`` the observer's
 belief summary follows the frames (marginals, entropies, actions taken, cursor, the pucks'
-state, the cursor's offset from each puck; layout in :mod:`physim.belief_obs`): float32 [767]
-on the reference space.
+state, the cursor's offset from each puck, the entropy left per puck and pair; layout in
+:mod:`physim.belief_obs`): float32 [777] on the reference space.
 
 Where the episode's state lives. Brax's ``AutoResetWrapper`` restores only ``pipeline_state``
 and ``obs`` on ``done`` (never ``info``), so everything ``step`` needs is an
@@ -212,7 +212,7 @@ class PhysimEnv(Env):
     @property
     def observation_size(self) -> int:
         """640 = T * 4 pucks * 4 features (T = cfg_obs.n_frames = 40 by default); with
-        ``observation="frames+belief"`` plus the belief features (127 on the reference space)."""
+        ``observation="frames+belief"`` plus the belief features (137 on the reference space)."""
         return self.frames_size + (self.belief_size if self._observation != "frames" else 0)
 
     @property

@@ -76,6 +76,8 @@ def test_belief_part_equals_posterior_summary(task):
     off = cursor[None] - pos
     want += [np.concatenate([off / [3.0, 2.0], np.linalg.norm(off, axis=-1)[:, None] / 3.0],
                             -1).ravel()]
+    ent = lambda p: -np.sum(np.where(p > 0, p * np.log2(np.maximum(p, 1e-30)), 0), -1)  # noqa
+    want += [ent(f_mass) / np.log2(3), ent(f_force) / np.log2(3)]
     want = np.concatenate([np.asarray(w, np.float64).ravel() for w in want])
     assert b.shape == want.shape
     np.testing.assert_allclose(b, want, atol=2e-5)
@@ -144,7 +146,13 @@ def test_action_features_follow_the_geometry():
                                           np.linalg.norm(end - pos[2]) / 3], atol=1e-5)
     np.testing.assert_allclose(f[21:25], np.linalg.norm(end[None] - pos, axis=-1) / 3,
                                atol=1e-5)
-    # no puck grabbed: the pull and puck-to-puck blocks are zero
+    # what is unknown about puck 3: its mass, and its pairs with pucks 1, 2, 4 (0 for itself)
+    unknown = np.asarray(b[-10:])
+    np.testing.assert_allclose(f[29], unknown[2], atol=1e-6)
+    pairs = {(1, 0): 0, (2, 0): 1, (2, 1): 2, (3, 0): 3, (3, 1): 4, (3, 2): 5}
+    np.testing.assert_allclose(f[30:34], [unknown[4 + pairs[(2, 0)]], unknown[4 + pairs[(2, 1)]],
+                                          0.0, unknown[4 + pairs[(3, 2)]]], atol=1e-6)
+    # no puck grabbed: the pull, puck-to-puck and unknown blocks are zero
     assert not np.any(phi[encode_action(eased_kind("bounce-out", 2), 0)][15:21])
     assert not np.any(phi[encode_action(eased_kind("bounce-out", 2), 0)][25:])
 
