@@ -34,9 +34,11 @@ from physim.actions import EASING_NAMES, N_OBJECTS, N_STRAIGHT, QUADRANT_SIGNS, 
 
 DPI = 80
 COLORS = dict(mlp="tab:blue", mlp_target="tab:orange", rqn="tab:green", random="tab:gray",
-              eig="tab:purple")
+              eig="tab:purple", belief="tab:red")
 LABELS = dict(mlp="MLP", mlp_target="MLP + target", rqn="RQN", random="random",
-              eig="EIG planner")
+              eig="EIG planner", belief="belief")
+SIDE_BY_SIDE = ("random", "mlp", "mlp_target", "rqn", "belief", "eig")
+"""The policies of the side-by-side table and figure, in their order."""
 DIRECTION_NAMES = STRAIGHT_NAMES + tuple(
     f"({'+' if sx > 0 else '-'}x,{'+' if sy > 0 else '-'}y)" for sx, sy in QUADRANT_SIGNS)
 
@@ -141,6 +143,23 @@ def cumulative_reward(path: Path, games: Mapping[str, Mapping[str, Sequence[dict
         ax.set_xlabel("action")
         ax.legend(fontsize=7, loc="lower right")
     axes[0][0].set_ylabel("cumulative target bits")
+    _save(fig, path)
+
+
+def agents_bars(path: Path, games: Mapping[str, Mapping[str, Sequence[dict]]]) -> None:
+    """Actions to 95% of the target entropy per policy and task: mean +- 1 sd over the pooled
+    test games (24 when a game times out), policies in :data:`SIDE_BY_SIDE` order."""
+    tasks = list(games)
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.2), squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        names = [p for p in SIDE_BY_SIDE if games[task].get(p)]
+        done = [np.array([g["done_step"] for g in games[task][p]], float) for p in names]
+        x = np.arange(len(names))
+        ax.bar(x, [d.mean() for d in done], yerr=[d.std() for d in done], capsize=3,
+               color=[COLORS[p] for p in names])
+        ax.set_xticks(x, [LABELS[p] for p in names], rotation=30, ha="right", fontsize=8)
+        ax.set_title(f"{task} task: test games")
+    axes[0][0].set_ylabel("actions to 95% of the target entropy")
     _save(fig, path)
 
 

@@ -57,6 +57,27 @@ def versus(a_games: Sequence[Sequence[dict]], b_games: Sequence[Sequence[dict]],
             for m in a}
 
 
+def side_by_side(games: Mapping[str, Sequence[Sequence[dict]]], ks=(1, 2, 3)) -> dict:
+    """Every policy of one task beside random and the planner: actions to 95% (pooled over
+    seeds; Welch against random and against "eig" where present) and target bits after each
+    k in ``ks`` actions. ``games[policy]`` = per-seed eval rows."""
+    out = {}
+    pooled = {p: per_game(_pool(rows)) for p, rows in games.items()}
+    for p, rows in games.items():
+        d = pooled[p]["done_step"]
+        row = dict(done_step=describe(d),
+                   per_seed=[float(per_game(r)["done_step"].mean()) for r in rows],
+                   bits_after={k: float(per_game(_pool(rows), k)[f"target_bits_at_{k}"].mean())
+                               for k in ks}, n_games=int(d.size))
+        for ref in ("random", "eig"):
+            if ref in pooled and ref != p:
+                row[f"vs_{ref}"] = welch(d, pooled[ref]["done_step"])
+        if "eig" in pooled and p != "eig":
+            row["ratio_to_eig"] = float(d.mean() / pooled["eig"]["done_step"].mean())
+        out[p] = row
+    return out
+
+
 def distances(per_seed_games: Sequence[Sequence[dict]]) -> dict:
     """Distance from the controlled puck to its nearest other puck at the start and at the end
     of every control action of the test games: Welch's t-test (as the paper's t(38)) and the
@@ -128,6 +149,7 @@ def all_findings(metrics: Mapping[str, Mapping[str, Sequence[Sequence[dict]]]],
         g = games[task]
         t["target_vs_mismatched"] = {p: target_vs_mismatched(rows) for p, rows in g.items()}
         t["vs_random"] = {p: versus(rows, g["random"]) for p, rows in g.items() if p != "random"}
+        t["side_by_side"] = side_by_side(g)
         if "eig" in g and focus in g:
             t["focus_vs_eig"] = versus(g[focus], g["eig"])
         t["distance"] = {p: distances(rows) for p, rows in g.items()}

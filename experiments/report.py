@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from experiments.figures import LABELS
+from experiments.figures import LABELS, SIDE_BY_SIDE
 from experiments.findings import ALPHA, PAPER, PAPER_EASING
 
 
@@ -136,6 +136,50 @@ def _section_behaviour(f: dict, tasks, focus: str) -> list[str]:
     return out
 
 
+def _p(w: dict) -> str:
+    return f"{w['p']:.2g}"
+
+
+def side_by_side_table(f: dict) -> list[str]:
+    """The agents beside random and the planner (findings.side_by_side), both tasks."""
+    out = ["| task | policy | actions to 95% | p vs random | p vs planner | x planner | "
+           "bits after 1 | after 2 | after 3 |", "|---|---|---|---|---|---|---|---|---|"]
+    for task, t in f["tasks"].items():
+        rows = t.get("side_by_side", {})
+        for p in [p for p in SIDE_BY_SIDE if p in rows]:
+            r = rows[p]
+            b = r["bits_after"]
+            cells = [task, LABELS[p], _ms(r["done_step"]) + _spread(r["per_seed"]),
+                     _p(r["vs_random"]) if "vs_random" in r else "-",
+                     _p(r["vs_eig"]) if "vs_eig" in r else "-",
+                     f"{r['ratio_to_eig']:.2f}" if "ratio_to_eig" in r else "-"]
+            cells += [f"{b.get(k, b.get(str(k))):.2f}" for k in (1, 2, 3)]  # JSON: str keys
+            out.append("| " + " | ".join(cells) + " |")
+    return out
+
+
+def _section_agents(f: dict) -> list[str]:
+    out = ["## The agents side by side (test games)", "",
+           "Actions to reach 95% of the target entropy (24 when a game times out; mean +- sd "
+           "over the test games of all seeds pooled, each seed's mean in brackets), Welch's p "
+           "against random actions and against the EIG planner, the mean as a multiple of the "
+           "planner's, and the target bits found after the first 1, 2 and 3 actions "
+           "(Figure: `figures/agents.png`).", "", *side_by_side_table(f), ""]
+    cost = f.get("decision_cost", {})
+    if cost:
+        out += ["Wall time per decision, one game, timed in one process "
+                "(`experiments.decision_cost`, medians): the belief network's forward pass "
+                "and argmax against the planner's scoring alone.", "",
+                "| task | belief network | planner (K, C) | planner / network |",
+                "|---|---|---|---|"]
+        for task, c in cost.items():
+            out.append(f"| {task} | {c['policy_s'] * 1e3:.3f} ms | {c['planner_s']:.2f} s "
+                       f"({c['planner_top_k']}, {c['planner_candidates']}) | "
+                       f"{c['ratio']:.0f}x |")
+        out.append("")
+    return out
+
+
 def _wall_line(s: dict) -> str:
     """The call's wall time, saying when its training runs came from an earlier call."""
     train = [t for t in s.get("timings", []) if t.get("job", "").startswith("train")]
@@ -149,11 +193,13 @@ def _wall_line(s: dict) -> str:
 
 def _trained_lines(s: dict) -> list[str]:
     """A warning where a run has fewer training episodes than the scale asks for."""
-    short = {k: n for k, n in s.get("episodes_trained", {}).items() if n < s["episodes"]}
+    asked = s.get("episodes_asked", {})
+    short = {k: n for k, n in s.get("episodes_trained", {}).items()
+             if n < asked.get(k, s["episodes"])}
     if not short:
         return []
-    return ["**Partial:** these runs have fewer training episodes than the "
-            f"{s['episodes']} asked for (episodes of the shortest seed): "
+    return ["**Partial:** these runs have fewer training episodes than asked for "
+            "(episodes of the shortest seed): "
             + ", ".join(f"`{k}` {n}" for k, n in sorted(short.items()))
             + ". Their figures and statistics are those of the checkpoint reached.", ""]
 
@@ -162,7 +208,8 @@ def render_report(settings: dict, f: dict, figures: dict[str, str]) -> str:
     """Markdown of the whole report. ``settings``: the reproduction's settings and timings;
     ``figures``: name -> relative path of each PNG."""
     tasks = list(f["tasks"])
-    models = [m for m in ("mlp", "mlp_target", "rqn") if m in f["tasks"][tasks[0]]["loss"]]
+    models = [m for m in ("mlp", "mlp_target", "rqn", "belief")
+              if m in f["tasks"][tasks[0]]["loss"]]
     policies = models + [p for p in ("eig", "random")
                          if p in f["tasks"][tasks[0]]["target_vs_mismatched"]]
     focus = f["focus"]
@@ -188,9 +235,12 @@ def render_report(settings: dict, f: dict, figures: dict[str, str]) -> str:
               "the 95% threshold that ends a game).",
         fig4a="Figure 4a: directions chosen in the test games (stay = 0 in the paper).",
         fig4b="Figure 4b: easing functions chosen, mass task.",
-        fig4c="Figure 4c: easing functions chosen, force task.")
+        fig4c="Figure 4c: easing functions chosen, force task.",
+        agents="Actions to 95% of the target entropy per policy (mean +- 1 sd over the test "
+               "games of all seeds).")
     for name, path in figures.items():
         out += [f"![{name}]({path})", "", captions.get(name, name), ""]
+    out += _section_agents(f)
     out += _section_info(f, tasks, policies)
     out += _section_random(f, tasks, [p for p in policies if p != "random"])
     if "mass_vs_force" in f:

@@ -2,16 +2,21 @@
 
     python -m experiments.reproduce [--quick | --full] --out DIR [--jobs J]
         [--episodes N] [--seeds K] [--preset {paper,fast}] [--no-planner]
+        [--belief-episodes N] [--no-belief]
 
-Trains the three models (MLP, MLP + target network, RQN) on both tasks (``experiments.train``,
-one process per model and task, J at a time, all seeds of one in one vmapped program), plays
-each greedy policy, random actions and the EIG planner (``agents.planner``) on the 20 test
-conditions, and writes into DIR:
+Trains the paper's three models (MLP, MLP + target network, RQN) and the belief-aware agent
+(model ``belief``, its own preset and budget) on both tasks (``experiments.train``, one
+process per model and task, J at a time, all seeds of one in one vmapped program), plays each
+greedy policy, random actions and the EIG planner (``agents.planner``) on the 20 test
+conditions, times one decision of the belief network against the planner's scoring
+(``experiments.decision_cost``), and writes into DIR:
 
 * ``runs/<task>_<model>/seed_<s>/``: the training runs (config, metrics.jsonl, checkpoint) and
   their test games (``eval.jsonl``); ``baselines/<task>_{random,random_train,eig}/...``: the
   baselines' games (random on the training conditions draws the Figure 3a/b baseline);
-* ``figures/fig3a.png`` .. ``fig4c.png`` (:mod:`experiments.figures`), ``stats.json`` (every
+* ``baselines/<task>_decision_cost.json``: seconds per decision of both;
+* ``figures/fig3a.png`` .. ``fig4c.png`` and ``agents.png`` (the agents side by side;
+  :mod:`experiments.figures`), ``stats.json`` (every
   number of the report, :mod:`experiments.findings`), ``report.md`` (each figure and number
   beside the paper's, :mod:`experiments.report`) and ``reproduce.json`` (settings, wall times).
 
@@ -21,8 +26,10 @@ are redone: rerunning the same command picks up where it stopped, and ``--full``
 README's main job) is the whole pipeline at 60 episodes, one seed and a cheaper planner (K = 2,
 8 candidates), with random's test games standing in for its training-condition games in
 Figures 3a/b; ``--full`` is the paper's scale (1,000 episodes) with 3 seeds and the planner's
-defaults (K = 4, 16 candidates). Both use the ``fast`` preset, the one that learns (the
-``paper`` preset does not beat random; see the README). Progress: a tqdm bar over the jobs.
+defaults (K = 4, 16 candidates). Both train the paper's models with the ``fast`` preset, the
+one that learns (the ``paper`` preset does not beat random; see docs/agents.md), and the
+belief agent with its ``belief`` preset: ``QUICK_BELIEF_EPISODES`` episodes in ``--quick``,
+its default budget in ``--full``. Progress: a tqdm bar over the jobs.
 """
 
 from __future__ import annotations
@@ -37,11 +44,16 @@ import time
 from pathlib import Path
 from typing import Optional
 
-from agents.config import PRESETS
-from agents.networks import MODELS
+from agents.config import PRESETS, default_episodes, default_preset
+from agents.networks import PAPER_MODELS
 from experiments import figures, findings, report, runs
 from experiments.workers import run_module, run_pool
 from physim.observer import TARGETS
+
+
+QUICK_BELIEF_EPISODES = 200
+"""The belief agent's training episodes in ``--quick`` (16 parallel episodes: about a tenth
+of its default budget)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,13 +74,30 @@ class Scale:
     hypotheses: str = "reference"
     n_frames: int = 40
     chunk_episodes: Optional[int] = None
+    # the belief-aware agent (model "belief", its own preset) and its training episodes
+    # (None: the belief preset's default, agents.config.default_episodes)
+    belief: bool = True
+    belief_episodes: Optional[int] = None
+
+    def models(self) -> tuple[str, ...]:
+        """The trained models of this reproduction, in the report's order."""
+        return PAPER_MODELS + (("belief",) if self.belief else ())
+
+    def episodes_of(self, model: str) -> int:
+        if model != "belief":
+            return self.episodes
+        return (default_episodes("belief") if self.belief_episodes is None
+                else self.belief_episodes)
+
+    def preset_of(self, model: str) -> str:
+        return default_preset("belief") if model == "belief" else self.preset
 
     def env_args(self) -> list[str]:
         return ["--hypotheses", self.hypotheses, "--frames", str(self.n_frames)]
 
 
 SCALES = dict(quick=Scale(episodes=60, seeds=1, planner_top_k=2, planner_candidates=8,
-                          random_train=False),
+                          random_train=False, belief_episodes=QUICK_BELIEF_EPISODES),
               full=Scale(episodes=1000, seeds=3))
 
 
@@ -97,10 +126,11 @@ def train_job(out: Path, scale: Scale, task: str, model: str) -> dict:
     """Train (or resume, or reuse) all seeds of one model on one task, then evaluate each seed
     on the test split. Returns the job's timings."""
     dirs = seed_dirs(out, task, model, scale.seeds)
+    episodes = scale.episodes_of(model)
     t0 = time.perf_counter()
     trained = False
-    if scale.train and any(_n_rows(d / "metrics.jsonl") < scale.episodes for d in dirs):
-        base = ["experiments.train", "--episodes", str(scale.episodes), "--seed", "0",
+    if scale.train and any(_n_rows(d / "metrics.jsonl") < episodes for d in dirs):
+        base = ["experiments.train", "--episodes", str(episodes), "--seed", "0",
                 "--no-progress"]
         # one seed: train writes DIR itself, so point it at seed_0; several: DIR/seed_<s>
         target = dirs[0] if scale.seeds == 1 else run_dir(out, task, model)
@@ -110,7 +140,8 @@ def train_job(out: Path, scale: Scale, task: str, model: str) -> dict:
         else:
             chunk = ([] if scale.chunk_episodes is None
                      else ["--chunk-episodes", str(scale.chunk_episodes)])
-            run_module(base + ["--task", task, "--model", model, "--preset", scale.preset,
+            run_module(base + ["--task", task, "--model", model, "--preset",
+                            scale.preset_of(model),
                             *scale.env_args(), *chunk])
         trained = True
     t1 = time.perf_counter()
@@ -146,14 +177,33 @@ def baseline_job(out: Path, scale: Scale, task: str, policy: str) -> dict:
     return dict(job=f"{policy} {task}", eval_s=round(time.perf_counter() - t0, 1))
 
 
+def cost_file(out: Path, task: str) -> Path:
+    return out / "baselines" / f"{task}_decision_cost.json"
+
+
+def cost_job(out: Path, scale: Scale, task: str, _=None) -> dict:
+    """Wall time per decision of the belief network and of the planner's scoring, timed in one
+    process (:mod:`experiments.decision_cost`; the network at fresh parameters: its cost does
+    not depend on their values)."""
+    t0 = time.perf_counter()
+    f = cost_file(out, task)
+    if not f.exists():
+        run_module(["experiments.decision_cost", "--task", task, "--top-k",
+                    str(scale.planner_top_k), "--candidates", str(scale.planner_candidates),
+                    *scale.env_args(), "--out", str(f)])
+    return dict(job=f"decision cost {task}", eval_s=round(time.perf_counter() - t0, 1))
+
+
 def run_jobs(out: Path, scale: Scale, jobs: int, progress: bool = True) -> list[dict]:
     """Every training and baseline job, longest first, in ``jobs`` worker processes (spawned:
     jax must not be forked; one training process keeps about one core busy)."""
-    work = [(train_job, t, m) for m in ("rqn", "mlp", "mlp_target") for t in TARGETS]
-    work = [w for w in work if w[2] in MODELS]
+    order = (("belief",) if scale.belief else ()) + ("rqn", "mlp", "mlp_target")
+    work = [(train_job, t, m) for m in order for t in TARGETS]
     if scale.planner:
         work += [(baseline_job, t, "eig") for t in TARGETS]
     work += [(baseline_job, t, "random") for t in TARGETS]
+    if scale.belief and scale.planner:
+        work += [(cost_job, t, None) for t in TARGETS]
     return run_pool([(fn, (out, scale, t, x)) for fn, t, x in work], jobs, "reproduce",
                     progress)
 
@@ -164,7 +214,7 @@ def load_records(out: Path, scale: Scale) -> tuple[dict, dict]:
     metrics, games = {}, {}
     for t in TARGETS:
         metrics[t], games[t] = {}, {}
-        for m in ("mlp", "mlp_target", "rqn"):
+        for m in scale.models():
             dirs = seed_dirs(out, t, m, scale.seeds)
             metrics[t][m] = [runs.read_jsonl(d / "metrics.jsonl") for d in dirs]
             games[t][m] = [runs.read_jsonl(d / "eval.jsonl") for d in dirs]
@@ -176,6 +226,12 @@ def load_records(out: Path, scale: Scale) -> tuple[dict, dict]:
         games[t]["random_train"] = ([runs.read_jsonl(train_file)] if train_file.exists()
                                     else games[t]["random"])
     return metrics, games
+
+
+def load_costs(out: Path) -> dict:
+    """decision cost per task (experiments.decision_cost's JSON), where measured."""
+    return {t: json.loads(cost_file(out, t).read_text()) for t in TARGETS
+            if cost_file(out, t).exists()}
 
 
 def draw_figures(out: Path, metrics: dict, games: dict, threshold: float) -> dict[str, str]:
@@ -191,10 +247,13 @@ def draw_figures(out: Path, metrics: dict, games: dict, threshold: float) -> dic
     figures.loss_curves(fig / "fig3c.png", metrics)
     paths["fig3c"] = "figures/fig3c.png"
     test = {t: {p: [g for rows in games[t][p] for g in rows]
-                for p in ("mlp", "mlp_target", "rqn", "random", "eig") if p in games[t]}
+                for p in ("mlp", "mlp_target", "rqn", "belief", "random", "eig")
+                if p in games[t]}
             for t in TARGETS}
     figures.cumulative_reward(fig / "fig3d.png", test, threshold)
     paths["fig3d"] = "figures/fig3d.png"
+    figures.agents_bars(fig / "agents.png", test)
+    paths["agents"] = "figures/agents.png"
     rqn_actions = {t: [a for g in test[t]["rqn"] for a in g["actions"]] for t in TARGETS}
     figures.direction_histogram(fig / "fig4a.png", rqn_actions)
     paths["fig4a"] = "figures/fig4a.png"
@@ -216,6 +275,7 @@ def analyse(out: Path, scale: Scale, settings: dict) -> dict:
     test_games = {t: {p: g for p, g in games[t].items() if p != "random_train"}
                   for t in TARGETS}
     f = findings.all_findings(metrics, test_games)
+    f["decision_cost"] = load_costs(out)
     runs.atomic_write_text(out / "stats.json", json.dumps(f, indent=1))
     runs.atomic_write_text(out / "report.md", report.render_report(settings, f, paths))
     return f
@@ -231,7 +291,12 @@ def main(argv=None):
     ap.add_argument("--jobs", type=int, default=2, help="processes at a time (one per core)")
     ap.add_argument("--episodes", type=int, help="override the scale's training episodes")
     ap.add_argument("--seeds", type=int, help="override the scale's number of seeds")
-    ap.add_argument("--preset", choices=PRESETS, help="override the training preset")
+    ap.add_argument("--belief-episodes", type=int,
+                    help="the belief agent's training episodes (quick: "
+                         f"{QUICK_BELIEF_EPISODES}; full: its preset's default)")
+    ap.add_argument("--no-belief", action="store_true", help="skip the belief agent")
+    ap.add_argument("--preset", choices=[p for p in PRESETS if p != "belief"],
+                    help="override the paper models' training preset")
     ap.add_argument("--no-planner", action="store_true", help="skip the EIG planner")
     ap.add_argument("--no-train", action="store_true",
                     help="train nothing: evaluate and report the checkpoints in --out as they "
@@ -245,16 +310,20 @@ def main(argv=None):
     name = "full" if args.full else "quick"
     scale = SCALES[name]
     over = {k: v for k, v in (("episodes", args.episodes), ("seeds", args.seeds),
+                              ("belief_episodes", args.belief_episodes),
                               ("preset", args.preset), ("hypotheses", args.hypotheses),
                               ("n_frames", args.frames),
                               ("chunk_episodes", args.chunk_episodes)) if v is not None}
     if args.no_planner:
         over["planner"] = False
+    if args.no_belief:
+        over["belief"] = False
     if args.no_train:
         over["train"] = False
     scale = dataclasses.replace(scale, **over)
-    if scale.episodes < 1 or scale.seeds < 1 or args.jobs < 1:
-        ap.error("--episodes, --seeds and --jobs must be >= 1")
+    if scale.episodes < 1 or scale.seeds < 1 or args.jobs < 1 or (
+            scale.belief_episodes is not None and scale.belief_episodes < 1):
+        ap.error("--episodes, --belief-episodes, --seeds and --jobs must be >= 1")
     if args.out.exists() and not args.out.is_dir():
         ap.error(f"--out {args.out} exists and is not a directory")
     try:  # a bad hypothesis space or frame count fails here, before any job starts
@@ -271,9 +340,11 @@ def main(argv=None):
                     mode=name, wall_s=wall, jobs=args.jobs,
                     machine=f"{os.cpu_count()} CPU cores ({platform.machine()})",
                     **dataclasses.asdict(scale), timings=sorted(jobs, key=lambda r: r["job"]))
+    settings["episodes_asked"] = {f"{t}_{m}": scale.episodes_of(m)
+                                  for t in TARGETS for m in scale.models()}
     settings["episodes_trained"] = {
         f"{t}_{m}": min(_n_rows(d / "metrics.jsonl") for d in seed_dirs(args.out, t, m, scale.seeds))
-        for t in TARGETS for m in ("mlp", "mlp_target", "rqn")}
+        for t in TARGETS for m in scale.models()}
     analyse(args.out, scale, settings)
     settings["wall_s"] = round(time.perf_counter() - t0, 1)
     runs.atomic_write_text(args.out / "reproduce.json", json.dumps(settings, indent=1))

@@ -145,7 +145,7 @@ def test_existing_run_is_not_overwritten(run4):
     assert (run4 / "metrics.jsonl").read_bytes() == before
 
 
-FIGURES = ("fig3a", "fig3b", "fig3c", "fig3d", "fig4a", "fig4b", "fig4c")
+FIGURES = ("fig3a", "fig3b", "fig3c", "fig3d", "agents", "fig4a", "fig4b", "fig4c")
 
 
 def test_reproduce_analysis_writes_figures_stats_report(run4, tmp_path):
@@ -158,7 +158,7 @@ def test_reproduce_analysis_writes_figures_stats_report(run4, tmp_path):
     scale = reproduce.Scale(episodes=5, seeds=1, planner=False, hypotheses="small:4x4",
                             n_frames=10)
     for t in ("mass", "force"):
-        for m in ("mlp", "mlp_target", "rqn"):
+        for m in ("mlp", "mlp_target", "rqn", "belief"):
             d = reproduce.seed_dirs(out, t, m, 1)[0]
             d.mkdir(parents=True)
             shutil.copy(run4 / "metrics.jsonl", d)
@@ -189,6 +189,13 @@ def test_reproduce_analysis_writes_figures_stats_report(run4, tmp_path):
     assert stats["tasks"]["mass"]["distance"]["rqn"]["n_control_actions"] == n_control
     loss = [r["loss"] for r in read_jsonl(run4 / "metrics.jsonl")]
     assert stats["tasks"]["mass"]["loss"]["rqn"]["last_mean"] == pytest.approx(loss[-1])
+    side = stats["tasks"]["mass"]["side_by_side"]
+    assert set(side) == {"mlp", "mlp_target", "rqn", "belief", "random"}
+    done = [g["done_step"] for g in rows]
+    assert side["belief"]["done_step"]["mean"] == pytest.approx(np.mean(done))
+    assert side["belief"]["bits_after"]["1"] == pytest.approx(
+        np.mean([g["target_bits"][0] for g in rows]))
+    assert "## The agents side by side" in report and "| mass | belief |" in report
 
 
 @pytest.mark.slow
@@ -196,18 +203,20 @@ def test_reproduce_end_to_end_tiny(tmp_path):
     """The whole pipeline at tiny settings; a second run reuses everything (nothing retrained)."""
     out = tmp_path / "r"
     cmd = [sys.executable, "-m", "experiments.reproduce", "--out", str(out), "--episodes", "4",
-           "--hypotheses", "small:4x4", "--frames", "10", "--chunk-episodes", "2",
-           "--no-progress"]
+           "--belief-episodes", "4", "--hypotheses", "small:4x4", "--frames", "10",
+           "--chunk-episodes", "2", "--no-progress"]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=3000)
     assert p.returncode == 0, p.stderr[-3000:]
     for t in ("mass", "force"):
-        for m in ("mlp", "mlp_target", "rqn"):
+        for m in ("mlp", "mlp_target", "rqn", "belief"):
             d = reproduce.seed_dirs(out, t, m, 1)[0]
             assert len(read_jsonl(d / "metrics.jsonl")) == 4
             assert len(read_jsonl(d / "eval.jsonl")) == 20
         assert len(read_jsonl(reproduce.baseline_dir(out, t, "eig", 0) / "eval.jsonl")) == 20
         assert len(read_jsonl(reproduce.baseline_dir(out, t, "random", 0) / "eval.jsonl")) == 20
         assert not reproduce.baseline_dir(out, t, "random_train").exists()  # --quick: none
+        cost = json.loads(reproduce.cost_file(out, t).read_text())
+        assert cost["planner_s"] > cost["policy_s"] > 0
     assert all((out / "figures" / f"{n}.png").exists() for n in FIGURES)
     metrics = (reproduce.seed_dirs(out, "mass", "rqn", 1)[0] / "metrics.jsonl").read_bytes()
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)

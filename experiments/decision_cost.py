@@ -1,0 +1,113 @@
+"""Wall time per decision: a trained policy's forward pass against the EIG planner's scoring.
+
+    python -m experiments.decision_cost --task T [--run DIR] [--top-k K] [--candidates C]
+        [--repeats N] [--out FILE]
+
+Both are timed on the same machine, in one process, on the state of test game 0 after its
+passive window: the policy alone (``act`` of :func:`agents.evaluation.greedy_policy`, one
+game, jitted: the network's forward pass and the argmax) and the planner's scoring alone
+(:func:`agents.planner.plan` for one game at K truths and C candidates, jitted: C x K x
+(H + 1) simulated worlds). Each is compiled and run once first, then timed ``repeats`` times
+(medians are reported; these machines are noisy). Without ``--run`` the belief network is
+timed at fresh parameters (its cost does not depend on their values). Prints one JSON line
+and, with ``--out``, writes it atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+from agents import dqn, evaluation, planner
+from agents.config import TrainConfig, default_preset, make_config, make_env
+from experiments import runs
+from physim import observer as O
+from physim.observer import TARGETS
+
+
+def _median_s(fn, repeats: int) -> float:
+    jax.block_until_ready(fn())  # compile and run once
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def measure(cfg: TrainConfig, policy, top_k: int, n_candidates: int, repeats: int = 20,
+            planner_repeats: int = 5) -> dict:
+    """Seconds per decision (medians) of ``policy`` and of the planner on ``cfg``'s test env."""
+    env = make_env(cfg, "test")
+    state = jax.tree_util.tree_map(lambda a: a[None], env.reset_to(0))  # one game, [1, ...]
+    key = jax.random.PRNGKey(0)
+    act = jax.jit(policy.act)
+    policy_s = _median_s(lambda: act(policy.params, key, state), repeats)
+    pcfg = planner.PlannerConfig(top_k=top_k, n_candidates=n_candidates)
+    space = O.space_arrays(env.space)
+    ep = env.reset_to(0).pipeline_state
+    score = jax.jit(lambda k: planner.plan(pcfg, env.cfg_world, env.cfg_obs, space,
+                                           env.target, ep.belief, ep.world, ep.cursor,
+                                           k)["action"])
+    planner_s = _median_s(lambda: score(key), planner_repeats)
+    return dict(task=cfg.task, model=cfg.model, policy_s=policy_s, planner_s=planner_s,
+                planner_top_k=top_k, planner_candidates=n_candidates,
+                ratio=planner_s / policy_s, repeats=repeats, planner_repeats=planner_repeats,
+                devices=jax.device_count(), platform=jax.default_backend())
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m experiments.decision_cost",
+                                 description="Time a policy's decision against the planner's.")
+    ap.add_argument("--task", choices=TARGETS, required=True)
+    ap.add_argument("--run", type=Path, help="a trained run (default: a fresh belief network)")
+    ap.add_argument("--top-k", type=int, default=planner.PlannerConfig.top_k)
+    ap.add_argument("--candidates", type=int, default=planner.PlannerConfig.n_candidates)
+    ap.add_argument("--repeats", type=int, default=20)
+    ap.add_argument("--hypotheses", default="reference")
+    ap.add_argument("--frames", type=int, default=40)
+    ap.add_argument("--out", type=Path, help="write the JSON line to this file too")
+    args = ap.parse_args(argv)
+    if args.out is not None:
+        runs.check_writable(ap, args.out.parent)
+    if args.repeats < 1 or args.top_k < 1 or args.candidates < 1:
+        ap.error("--repeats, --top-k and --candidates must be >= 1")
+    if args.run is not None:
+        from experiments.evaluate import load_policy
+        if not (args.run / "config.json").exists():
+            ap.error(f"--run: no run in {args.run} (config.json missing)")
+        try:
+            cfg, policy = load_policy(args.run)
+        except (FileNotFoundError, ValueError) as e:
+            ap.error(f"--run: {e}")
+        if cfg.task != args.task:
+            ap.error(f"--run {args.run} trained on {cfg.task}, not {args.task}")
+    else:
+        try:
+            cfg = make_config(default_preset("belief"), task=args.task,
+                              hypotheses=args.hypotheses, n_frames=args.frames)
+        except ValueError as e:
+            ap.error(str(e))
+        ts = dqn.create_train_state(cfg, jax.random.PRNGKey(0),
+                                    make_env(cfg, "test").observation_size)
+        policy = evaluation.greedy_policy(ts.apply_fn, ts.params)
+    try:
+        out = measure(cfg, policy, args.top_k, args.candidates, args.repeats)
+    except ValueError as e:
+        ap.error(str(e))
+    line = json.dumps(out)
+    if args.out is not None:
+        runs.atomic_write_text(args.out, line + "\n")
+    print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
