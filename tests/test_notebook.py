@@ -65,6 +65,11 @@ def test_runs_at_tiny_settings(tmp_path, monkeypatch):
     assert len(read_jsonl(tmp_path / "rqn_mass" / "eval.jsonl")) == 20
     assert len(read_jsonl(tmp_path / "random_mass" / "eval.jsonl")) == 20
     assert "20 test games" in text
+    # the belief agent trained and played the test games too
+    n_episodes = int(TINY["PHYSIM_NB_EPISODES"])
+    assert len(read_jsonl(tmp_path / "belief_mass" / "metrics.jsonl")) == n_episodes
+    assert len(read_jsonl(tmp_path / "belief_mass" / "eval.jsonl")) == 20
+    assert re.search(r"belief: [0-9.]+ actions to 95%", text)
     # the plots were drawn (inline PNGs)
     pngs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs
             if "image/png" in o.get("data", {})]
