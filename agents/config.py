@@ -133,7 +133,7 @@ _PRESET_FIELDS = {
 }
 
 
-_PRESET_EPISODES = {"paper": 1000, "fast": 1000, "belief": 1000}
+_PRESET_EPISODES = {"paper": 1000, "fast": 1000, "belief": 800}
 
 
 def default_episodes(preset: str) -> int:

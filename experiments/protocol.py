@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 from agents.config import PRESETS
-from agents.networks import MODELS
+from agents.networks import MODELS, PAPER_MODELS
 from experiments import runs, stats
 from experiments.workers import run_module, run_pool
 from physim.observer import TARGETS
@@ -76,7 +76,7 @@ def main(argv=None):
     ap.add_argument("--episodes", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--models", nargs="+", choices=MODELS, default=list(MODELS))
+    ap.add_argument("--models", nargs="+", choices=MODELS, default=list(PAPER_MODELS))
     ap.add_argument("--tasks", nargs="+", choices=TARGETS, default=list(TARGETS))
     ap.add_argument("--hypotheses", default="reference",
                     help="the hypothesis space (reference, or small:MxF for a smoke test)")
