@@ -39,7 +39,7 @@ from typing import Optional
 
 import numpy as np
 
-from agents.networks import MODELS
+from agents.networks import BELIEF_HEADS, MODELS
 from physim.observer import TARGETS
 
 PRESETS = ("paper", "fast", "belief")
@@ -92,10 +92,13 @@ class TrainConfig:
             raise ValueError(f"unknown preset {self.preset!r}: expected one of {PRESETS}")
         for name in ("episodes", "n_envs", "batch_size", "updates_per_step", "eps_every",
                      "target_every", "n_frames", "resync_frames", "chunk_episodes",
-                     "rqn_hidden"):
+                     "rqn_hidden", "belief_width", "belief_layers"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"TrainConfig.{name} must be an int >= 1, got {v!r}")
+        if self.belief_head not in BELIEF_HEADS:
+            raise ValueError(f"unknown belief_head {self.belief_head!r}: expected one of "
+                             f"{BELIEF_HEADS}")
         if self.replay_capacity < 0:
             raise ValueError("TrainConfig.replay_capacity must be >= 0")
         if self.replay_capacity == 0 and self.batch_size != self.n_envs:

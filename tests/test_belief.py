@@ -88,6 +88,10 @@ def test_belief_part_equals_posterior_summary(task):
 def test_observation_errors():
     with pytest.raises(ValueError, match="unknown observation"):
         PhysimEnv("mass", observation="pixels")
+    with pytest.raises(ValueError, match="belief_head"):
+        make_config("belief", belief_head="attention")
+    with pytest.raises(ValueError, match="belief_layers"):
+        make_config("belief", belief_layers=0)
     net = make_network("belief", n_frames=10)
     with pytest.raises(ValueError, match="frames\\+belief"):
         net.init(jax.random.PRNGKey(0), jnp.zeros((160,)))
