@@ -381,7 +381,7 @@ variation (5.8e-8, so does each marginal: the requirement is 1e-6), and a margin
 (32 cells) by at most T log2(31) + h2(T) = 1.8e-6 bits (Fannes-Audenaert, T the total
 variation), a reward, the difference of two entropies, by 3.5e-6 bits (requirement 1e-5).
 The smallest margin meeting both at H = 1,024 is 22.9 nats; 20 nats would not guarantee
-them. Each nat more keeps about 2% more of the hypotheses alive under random play."""
+them. Each nat more costs 1.2-1.5% more of the simulations under random play."""
 
 PRUNE_BLOCK_WORLDS = 1024
 """Hypothesis worlds per physics call of the pruned path (its static buffer capacity)."""
@@ -648,9 +648,11 @@ def observe_action(cfg_world: WorldConfig, cfg_obs: ObserverConfig, space: Space
     ``jax.vmap`` over episodes works too.
 
     Returns (new ObserverState, world state after the action [...] with impulses, info) with
-    info: log_likelihood [..., H], observation [..., T, 4, 4] ([m, phi in [0, 2 pi), x, y] per
-    frame and puck), mass_entropy / force_entropy [...] (after, bits), reward_mass /
-    reward_force [...] (entropy drops of the mass / force marginal; see target_rewards).
+    info: log_likelihood [..., H] (with ``cfg_obs.prune``, the hypotheses more than
+    PRUNE_MARGIN nats behind were not simulated and show their episode's smallest simulated
+    value), observation [..., T, 4, 4] ([m, phi in [0, 2 pi), x, y] per frame and puck),
+    mass_entropy / force_entropy [...] (after, bits), reward_mass / reward_force [...]
+    (entropy drops of the mass / force marginal; see target_rewards).
     """
     _check_configs(cfg_world, cfg_obs)
     space = space_arrays(space)
