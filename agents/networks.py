@@ -1,6 +1,8 @@
-"""Q-networks of the paper (SPEC section 5), as flax modules.
+"""Q-networks of the paper (SPEC section 5) and the belief-aware network, as flax modules.
 
-Both map an observation ``obs`` float32 [..., 640] (the last action's [T=40, 4 pucks, 4
+:class:`BeliefQNetwork` (model ``belief``) reads the frames + belief observation and scores
+actions by their features in the state; its docstring says how. The paper's two map an
+observation ``obs`` float32 [..., 640] (the last action's [T=40, 4 pucks, 4
 features] flattened in C order, as :class:`physim.env.PhysimEnv` gives it) to Q-values
 float32 [..., 645], one per action.
 
@@ -155,7 +157,7 @@ class BeliefQNetwork(nn.Module):
             out1 = nn.Dense(self.action_hidden)
             out2 = nn.Dense(1)
             if action is not None:  # one action per row: its features only
-                phi = action_features(belief, n_frames)                # [..., A, 29]
+                phi = action_features(belief, n_frames)                # [..., A, 34]
                 phi = jnp.take_along_axis(phi, jnp.asarray(action)[..., None, None], axis=-2)
                 z = nn.relu(h + feat_layer(phi))
                 q_a = out2(nn.relu(out1(z)))[..., 0, 0]

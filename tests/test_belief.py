@@ -12,7 +12,7 @@ from agents import dqn, replay as rb
 from agents.action_features import N_FEATURES, action_features
 from agents.config import make_config, make_env
 from agents.networks import make_network
-from experiments import train
+from experiments import evaluate, train
 from experiments.runs import read_jsonl
 from physim import belief_obs, observer as O
 from physim.actions import decode_action, eased_kind, encode_action
@@ -203,6 +203,10 @@ def test_resume_equals_uninterrupted(tmp_path):
     assert train.main(["--resume", "--seed", "1", "--episodes", "6", "--out", str(d),
                        "--no-progress"]) == 0
     assert (d / "metrics.jsonl").read_bytes() == (tmp_path / "a" / "metrics.jsonl").read_bytes()
+    # the greedy belief policy plays the test games (evaluate restores the run as it is)
+    assert evaluate.main(["--run", str(d), "--split", "test"]) == 0
+    games = read_jsonl(d / "eval.jsonl")
+    assert len(games) == 20 and all(1 <= g["done_step"] <= 24 for g in games)
 
 
 def test_seeds_equal_single_seed_runs(tmp_path):
