@@ -9,7 +9,7 @@ Trains the paper's three models (MLP, MLP + target network, RQN) and the belief-
 process per model and task, J at a time, all seeds of one in one vmapped program), plays each
 greedy policy, random actions and the EIG planner (``agents.planner``) on the 20 test
 conditions, times one decision of the belief network against the planner's scoring
-(``experiments.decision_cost``), and writes into DIR:
+(``experiments.decision_cost``; ``--full`` or ``--decision-cost``), and writes into DIR:
 
 * ``runs/<task>_<model>/seed_<s>/``: the training runs (config, metrics.jsonl, checkpoint) and
   their test games (``eval.jsonl``); ``baselines/<task>_{random,random_train,eig}/...``: the
@@ -51,9 +51,9 @@ from experiments.workers import run_module, run_pool
 from physim.observer import TARGETS
 
 
-QUICK_BELIEF_EPISODES = 200
-"""The belief agent's training episodes in ``--quick`` (16 parallel episodes: about a tenth
-of its default budget)."""
+QUICK_BELIEF_EPISODES = 100
+"""The belief agent's training episodes in ``--quick`` (an eighth of its default budget, so
+that the quick reproduction stays under 10 minutes)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,6 +78,8 @@ class Scale:
     # (None: the belief preset's default, agents.config.default_episodes)
     belief: bool = True
     belief_episodes: Optional[int] = None
+    # time one decision of the belief network against the planner's scoring (--full)
+    decision_cost: bool = True
 
     def models(self) -> tuple[str, ...]:
         """The trained models of this reproduction, in the report's order."""
@@ -97,7 +99,8 @@ class Scale:
 
 
 SCALES = dict(quick=Scale(episodes=60, seeds=1, planner_top_k=2, planner_candidates=8,
-                          random_train=False, belief_episodes=QUICK_BELIEF_EPISODES),
+                          random_train=False, belief_episodes=QUICK_BELIEF_EPISODES,
+                          decision_cost=False),
               full=Scale(episodes=1000, seeds=3))
 
 
@@ -202,7 +205,7 @@ def run_jobs(out: Path, scale: Scale, jobs: int, progress: bool = True) -> list[
     if scale.planner:
         work += [(baseline_job, t, "eig") for t in TARGETS]
     work += [(baseline_job, t, "random") for t in TARGETS]
-    if scale.belief and scale.planner:
+    if scale.belief and scale.planner and scale.decision_cost:
         work += [(cost_job, t, None) for t in TARGETS]
     return run_pool([(fn, (out, scale, t, x)) for fn, t, x in work], jobs, "reproduce",
                     progress)
@@ -295,6 +298,9 @@ def main(argv=None):
                     help="the belief agent's training episodes (quick: "
                          f"{QUICK_BELIEF_EPISODES}; full: its preset's default)")
     ap.add_argument("--no-belief", action="store_true", help="skip the belief agent")
+    ap.add_argument("--decision-cost", action="store_true",
+                    help="time the belief network's decision against the planner's (always "
+                         "in --full)")
     ap.add_argument("--preset", choices=[p for p in PRESETS if p != "belief"],
                     help="override the paper models' training preset")
     ap.add_argument("--no-planner", action="store_true", help="skip the EIG planner")
@@ -318,6 +324,8 @@ def main(argv=None):
         over["planner"] = False
     if args.no_belief:
         over["belief"] = False
+    if args.decision_cost:
+        over["decision_cost"] = True
     if args.no_train:
         over["train"] = False
     scale = dataclasses.replace(scale, **over)

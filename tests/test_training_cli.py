@@ -203,8 +203,8 @@ def test_reproduce_end_to_end_tiny(tmp_path):
     """The whole pipeline at tiny settings; a second run reuses everything (nothing retrained)."""
     out = tmp_path / "r"
     cmd = [sys.executable, "-m", "experiments.reproduce", "--out", str(out), "--episodes", "4",
-           "--belief-episodes", "4", "--hypotheses", "small:4x4", "--frames", "10",
-           "--chunk-episodes", "2", "--no-progress"]
+           "--belief-episodes", "4", "--decision-cost", "--hypotheses", "small:4x4",
+           "--frames", "10", "--chunk-episodes", "2", "--no-progress"]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=3000)
     assert p.returncode == 0, p.stderr[-3000:]
     for t in ("mass", "force"):
