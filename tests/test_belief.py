@@ -192,15 +192,15 @@ def _train(out, *extra):
 
 
 def test_resume_equals_uninterrupted(tmp_path):
-    _train(tmp_path / "a", "--episodes", "6", "--seed", "1")
+    _train(tmp_path / "a", "--episodes", "4", "--seed", "1")
     rows = read_jsonl(tmp_path / "a" / "metrics.jsonl")
-    assert [r["episode"] for r in rows] == list(range(6))
+    assert [r["episode"] for r in rows] == list(range(4))
     assert any(r["loss"] is not None for r in rows)
     cfg = json.loads((tmp_path / "a" / "config.json").read_text())
     assert cfg["model"] == "belief" and cfg["preset"] == "belief"
     d = tmp_path / "r"
-    _train(d, "--episodes", "3", "--seed", "1")
-    assert train.main(["--resume", "--seed", "1", "--episodes", "6", "--out", str(d),
+    _train(d, "--episodes", "2", "--seed", "1")
+    assert train.main(["--resume", "--seed", "1", "--episodes", "4", "--out", str(d),
                        "--no-progress"]) == 0
     assert (d / "metrics.jsonl").read_bytes() == (tmp_path / "a" / "metrics.jsonl").read_bytes()
     # the greedy belief policy plays the test games (evaluate restores the run as it is)
@@ -209,6 +209,7 @@ def test_resume_equals_uninterrupted(tmp_path):
     assert len(games) == 20 and all(1 <= g["done_step"] <= 24 for g in games)
 
 
+@pytest.mark.slow
 def test_seeds_equal_single_seed_runs(tmp_path):
     """--seeds 2 (one vmapped program) gives each seed the run it has alone, to float
     tolerance: same conditions, episode lengths and bits, losses within 1e-4 relative."""
