@@ -191,6 +191,27 @@ def _wall_line(s: dict) -> str:
     return line + "  "
 
 
+def _timing_lines(s: dict) -> list[str]:
+    """Every call into the directory, oldest first, with the wall time of its jobs that did
+    work (training: train + test games; baselines: their games)."""
+    calls = list(s.get("earlier_calls", [])) + [s]
+    if len(calls) < 2 and not s.get("timings"):
+        return []
+    out = ["## Wall time, by call and job", "",
+           "| call | wall | jobs that ran (train s + test games s) |", "|---|---|---|"]
+    for c in calls:
+        done = []
+        for t in c.get("timings", []):
+            tr, ev = t.get("train_s"), t.get("eval_s") or 0.0
+            if tr is None and ev < 1.0:
+                continue  # reused, nothing ran
+            done.append(f"{t['job']} {tr:.0f} + {ev:.0f}" if tr is not None
+                        else f"{t['job']} {ev:.0f}")
+        out.append(f"| `{c.get('command', '?')}` | {c.get('wall_s', 0):.0f} s | "
+                   f"{'; '.join(done) if done else 'none (all reused)'} |")
+    return out + [""]
+
+
 def _trained_lines(s: dict) -> list[str]:
     """A warning where a run has fewer training episodes than the scale asks for."""
     asked = s.get("episodes_asked", {})
@@ -252,6 +273,7 @@ def render_report(settings: dict, f: dict, figures: dict[str, str]) -> str:
                 f"{_yes(ok)} (rule: no significant difference, p >= 0.05).", ""]
     out += _section_loss(f, tasks, models)
     out += _section_behaviour(f, tasks, focus)
+    out += _timing_lines(s)
     return "\n".join(out) + "\n"
 
 

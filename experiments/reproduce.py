@@ -14,6 +14,8 @@ conditions, times one decision of the belief network against the planner's scori
 * ``runs/<task>_<model>/seed_<s>/``: the training runs (config, metrics.jsonl, checkpoint) and
   their test games (``eval.jsonl``); ``baselines/<task>_{random,random_train,eig}/...``: the
   baselines' games (random on the training conditions draws the Figure 3a/b baseline);
+* ``reproduce.json``: the settings, the wall time of the call and of each job, and the same of
+  every earlier call into DIR (``earlier_calls``; the report lists them);
 * ``baselines/<task>_decision_cost.json``: seconds per decision of both;
 * ``figures/fig3a.png`` .. ``fig4c.png`` and ``agents.png`` (the agents side by side;
   :mod:`experiments.figures`), ``stats.json`` (every
@@ -284,6 +286,22 @@ def analyse(out: Path, scale: Scale, settings: dict) -> dict:
     return f
 
 
+def earlier_calls(out: Path) -> list[dict]:
+    """The earlier calls into ``out`` (oldest first: command, wall_s and the jobs' timings),
+    from its ``reproduce.json``, so that a report built over several calls (for example the
+    paper's models first, then the belief agent) still says what each one took."""
+    f = out / "reproduce.json"
+    if not f.exists():
+        return []
+    try:
+        last = json.loads(f.read_text())
+    except (OSError, ValueError):
+        return []
+    calls = list(last.get("earlier_calls", []))
+    calls.append({k: last[k] for k in ("command", "wall_s", "machine", "timings") if k in last})
+    return calls
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m experiments.reproduce",
                                  description="Train, evaluate and report the paper's results.")
@@ -353,6 +371,7 @@ def main(argv=None):
     settings["episodes_trained"] = {
         f"{t}_{m}": min(_n_rows(d / "metrics.jsonl") for d in seed_dirs(args.out, t, m, scale.seeds))
         for t in TARGETS for m in scale.models()}
+    settings["earlier_calls"] = earlier_calls(args.out)
     analyse(args.out, scale, settings)
     settings["wall_s"] = round(time.perf_counter() - t0, 1)
     runs.atomic_write_text(args.out / "reproduce.json", json.dumps(settings, indent=1))

@@ -169,10 +169,17 @@ def test_reproduce_analysis_writes_figures_stats_report(run4, tmp_path):
             shutil.copy(games / "eval.jsonl", d)
     timings = [dict(job="train mass rqn", train_s=None, eval_s=1.0),
                dict(job="train force rqn", train_s=3.0, eval_s=1.0)]
+    # an earlier call into the same directory (its reproduce.json) is carried on and listed
+    (out / "reproduce.json").write_text(json.dumps(dict(
+        command="first --no-belief", wall_s=1234.0, machine="test",
+        timings=[dict(job="train mass mlp", train_s=500.0, eval_s=20.0)])))
     settings = dict(command="test", wall_s=1.0, machine="test", timings=timings,
-                    **dataclasses.asdict(scale))
+                    earlier_calls=reproduce.earlier_calls(out), **dataclasses.asdict(scale))
+    assert [c["command"] for c in settings["earlier_calls"]] == ["first --no-belief"]
     reproduce.analyse(out, scale, settings)
     report = (out / "report.md").read_text()
+    assert "| `first --no-belief` | 1234 s | train mass mlp 500 + 20 |" in report
+    assert "| `test` | 1 s | train mass rqn 1; train force rqn 3 + 1 |" in report
     # a call that reused a finished training run says so beside its wall time
     assert "Wall time of this call: 1 s on test (1 of 2 training jobs reused" in report
     for name in FIGURES:
