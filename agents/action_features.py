@@ -23,6 +23,17 @@ Per action (float32, about in [-1, 1]), :data:`N_FEATURES` = 34:
 * distance / 3 from the grabbed puck to each puck (4; zeros when none);
 * what is still unknown about the grabbed puck: its mass entropy (1) and the force entropy of
   its pair with each puck (4; zeros for itself and when none), bits / log2(3).
+
+With ``proximity=True`` (the belief network's ``"near"`` head), :data:`N_NEAR_FEATURES` = 9
+more, for the force task: a pair's force is ``s m_i m_j / d**2`` (SPEC section 1), so what a
+drag reveals about the pair (grabbed puck k, puck j) grows with how close it brings them and
+for how long. The grabbed puck is taken to follow the cursor path (progress 0, 1/4, .., 1) and
+every other puck to coast on its current velocity (clipped to the arena); per other puck j,
+the closeness ``c_j = sqrt(mean over the 5 points of (0.5 / max(d, 0.5))**2)`` (1 at
+contact, 1/4 at 2 m; the root keeps typical values away from 0):
+
+* c_j (4; zeros for j = k and when nothing is grabbed);
+* c_j times the force entropy of the pair {k, j} (4), and their sum (1).
 """
 
 from __future__ import annotations
@@ -35,6 +46,7 @@ from physim.actions import N_ACTIONS, N_OBJECTS, action_offsets, clip_cursor
 from physim.hypotheses import FORCE_PAIRS, N_PUCKS
 
 N_FEATURES = 34
+N_NEAR_FEATURES = 9
 TAIL = 1 + 2 + N_PUCKS * 4 + N_PUCKS * 3 + N_PUCKS + len(FORCE_PAIRS)
 """The belief observation's last entries this reads: actions taken, cursor, the pucks' state,
 the cursor's offset from each puck, the entropy left per puck and pair (physim.belief_obs)."""
@@ -71,8 +83,20 @@ def tables(n_frames: int = 40):
     return _TABLES[n_frames]
 
 
-def action_features(belief, n_frames: int = 40):
-    """belief float32 [..., D_b] (the belief part of the observation) -> [..., 645, 29]."""
+def n_features(proximity: bool = False) -> int:
+    """Features per action: 34, or 43 with the proximity block."""
+    return N_FEATURES + (N_NEAR_FEATURES if proximity else 0)
+
+
+_DT = 1.0 / 60.0
+_ARENA_LOW = np.array([0.25, 0.25], np.float32)
+_ARENA_HIGH = np.array([5.75, 3.75], np.float32)
+_CONTACT = 0.5  # m, two radii: the force law's clamp (SPEC section 1)
+
+
+def action_features(belief, n_frames: int = 40, proximity: bool = False):
+    """belief float32 [..., D_b] (the belief part of the observation) -> [..., 645, F],
+    F = :func:`n_features` (proximity) (34 or 43)."""
     onehot, offsets, first_off = (jnp.asarray(t) for t in tables(n_frames))
     tail = belief[..., -TAIL:]
     batch = belief.shape[:-1]
@@ -106,5 +130,22 @@ def action_features(belief, n_frames: int = 40):
              jnp.broadcast_to(offsets.reshape(N_ACTIONS, 8), shape + (8,)),
              end / scale - 1.0, pull(start), pull(end), dists(end) / 3.0,
              dists(p_k) / 3.0 * has, jnp.einsum("ak,...kf->...af", grabbed, unknown_k)]
+    if proximity:
+        vel = world[..., 2:] * 5.0                                       # [..., 4, 2] m/s
+        prog = jnp.asarray([0.0, 0.25, 0.5, 0.75, 1.0], jnp.float32)     # [P]
+        # the grabbed puck along the cursor path: its start, then the path points [..., A, P, 2]
+        path = clip_cursor(cursor[..., None, None, :] + offsets)
+        path = jnp.concatenate([jnp.broadcast_to(p_k[..., None, :], path.shape[:-2] + (1, 2)),
+                                path], axis=-2)
+        # the others coasting [..., P, 4, 2]
+        t = prog[:, None, None] * (n_frames * _DT)
+        others = jnp.clip(pos[..., None, :, :] + vel[..., None, :, :] * t,
+                          jnp.asarray(_ARENA_LOW), jnp.asarray(_ARENA_HIGH))
+        d = jnp.sqrt(jnp.sum(jnp.square(path[..., :, :, None, :] - others[..., None, :, :, :]),
+                             -1) + 1e-12)                                 # [..., A, P, 4]
+        close = jnp.sqrt(jnp.mean(jnp.square(_CONTACT / jnp.maximum(d, _CONTACT)), axis=-2))
+        close = close * has * (1.0 - grabbed)  # zero for the grabbed puck itself and for none
+        h_near = close * jnp.einsum("ak,...kj->...aj", grabbed, h_kj)
+        feats += [close, h_near, jnp.sum(h_near, -1, keepdims=True)]
     out = jnp.concatenate(feats, axis=-1)
     return out

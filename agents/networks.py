@@ -93,7 +93,7 @@ class RQNetwork(nn.Module):
         return jnp.reshape(q, batch + (self.n_actions,))
 
 
-BELIEF_HEADS = ("plain", "factored", "actions")
+BELIEF_HEADS = ("plain", "factored", "actions", "near")
 
 
 class BeliefQNetwork(nn.Module):
@@ -112,7 +112,10 @@ class BeliefQNetwork(nn.Module):
     * ``"actions"`` (default): A_joint[a] + MLP(W h + U phi(a)), where phi(a) are the
       action's geometric features in this state (:mod:`agents.action_features`: which puck,
       how far the cursor pulls it, where the path ends relative to every puck). Actions that
-      do alike score alike, so a few thousand transitions inform all 645 actions.
+      do alike score alike, so a few thousand transitions inform all 645 actions;
+    * ``"near"``: the same, with the proximity block of the features (``proximity=True``: how
+      close the drag brings the grabbed puck to each other puck, times what is unknown about
+      that pair's force).
 
     The advantage is not centred (V and A share a constant), so that the Q of one action
     needs that action alone.
@@ -150,19 +153,20 @@ class BeliefQNetwork(nn.Module):
             # a = obj + 5 * kind: the [kind, obj] grid flattened in C order
             adv = adv + jnp.reshape(a_kind[..., :, None] + a_obj[..., None, :], adv.shape)
         q = value + adv
-        if self.head == "actions":
+        if self.head in ("actions", "near"):
             n_frames = self.frames_size // 16
+            near = self.head == "near"
             h = nn.Dense(self.action_hidden)(x)[..., None, :]           # [..., 1, U]
             feat_layer = nn.Dense(self.action_hidden, use_bias=False)
             out1 = nn.Dense(self.action_hidden)
             out2 = nn.Dense(1)
             if action is not None:  # one action per row: its features only
-                phi = action_features(belief, n_frames)                # [..., A, 34]
+                phi = action_features(belief, n_frames, near)          # [..., A, F]
                 phi = jnp.take_along_axis(phi, jnp.asarray(action)[..., None, None], axis=-2)
                 z = nn.relu(h + feat_layer(phi))
                 q_a = out2(nn.relu(out1(z)))[..., 0, 0]
                 return jnp.take_along_axis(q, jnp.asarray(action)[..., None], -1)[..., 0] + q_a
-            z = nn.relu(h + feat_layer(action_features(belief, n_frames)))   # [..., A, U]
+            z = nn.relu(h + feat_layer(action_features(belief, n_frames, near)))  # [..., A, U]
             q = q + out2(nn.relu(out1(z)))[..., 0]
         if action is not None:
             return jnp.take_along_axis(q, jnp.asarray(action)[..., None], -1)[..., 0]

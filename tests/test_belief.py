@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from agents import dqn, replay as rb
-from agents.action_features import N_FEATURES, action_features
+from agents.action_features import N_FEATURES, N_NEAR_FEATURES, action_features, n_features
 from agents.config import make_config, make_env
 from agents.networks import make_network
 from experiments import evaluate, train
 from experiments.runs import read_jsonl
 from physim import belief_obs, observer as O
-from physim.actions import decode_action, eased_kind, encode_action
+from physim.actions import action_path, decode_action, eased_kind, encode_action
 from physim.env import MAX_ACTIONS, PhysimEnv
 from physim.hypotheses import FORCE_PAIRS
 
@@ -159,6 +159,38 @@ def test_action_features_follow_the_geometry():
     # no puck grabbed: the pull, puck-to-puck and unknown blocks are zero
     assert not np.any(phi[encode_action(eased_kind("bounce-out", 2), 0)][15:21])
     assert not np.any(phi[encode_action(eased_kind("bounce-out", 2), 0)][25:])
+
+
+def test_proximity_features_follow_the_force_law():
+    """The "near" head's block: the first 34 features are the plain ones; the closeness of the
+    grabbed puck's path to each other puck is recomputed here from the docstring (the path from
+    the puck through the cursor's points at 1/4 .. 1, the others coasting), zero for itself and
+    for no grab, and the entropy-weighted block is that closeness times the pair's entropy."""
+    env = make_env(_tiny_cfg())
+    state = env.step(env.reset_to(2), 17)
+    b = state.obs[env.frames_size:]
+    phi = np.asarray(action_features(b, 10, proximity=True))
+    assert phi.shape == (645, n_features(True)) == (645, N_FEATURES + N_NEAR_FEATURES)
+    np.testing.assert_array_equal(phi[:, :N_FEATURES], np.asarray(action_features(b, 10)))
+    pos = np.asarray(state.info["world"].pos, np.float64)
+    vel = np.asarray(state.info["world"].vel, np.float64)
+    cursor = np.asarray(state.info["cursor"])
+    a = encode_action(eased_kind("cubic-in-out", 1), 2)  # grab puck 2 (index 1)
+    p = np.array([0.25, 0.5, 0.75, 1.0])
+    pts = np.concatenate([pos[1][None], np.asarray(action_path(a, cursor, p))])
+    t = np.array([0.0, *p])[:, None, None] * (10 / 60.0)
+    others = np.clip(pos[None] + vel[None] * t, 0.25, [5.75, 3.75])
+    d = np.linalg.norm(pts[:, None] - others, axis=-1)              # [5, 4]
+    close = np.sqrt(np.mean((0.5 / np.maximum(d, 0.5)) ** 2, axis=0))
+    close[1] = 0.0
+    f = phi[a, N_FEATURES:]
+    np.testing.assert_allclose(f[:4], close, atol=1e-5)
+    unknown = np.asarray(b[-6:])  # pair entropies (1,0), (2,0), (2,1), (3,0), (3,1), (3,2)
+    h = np.array([unknown[0], 0.0, unknown[2], unknown[4]])         # pairs of puck index 1
+    np.testing.assert_allclose(f[4:8], close * h, atol=1e-5)
+    np.testing.assert_allclose(f[8], np.sum(close * h), atol=1e-5)
+    assert np.sum(f[:4] > 0) == 3
+    assert not np.any(phi[encode_action(eased_kind("cubic-in-out", 1), 0), N_FEATURES:])
 
 
 def test_loss_falls_on_a_tiny_configuration():
