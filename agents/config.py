@@ -14,8 +14,9 @@ JSON (``DIR/config.json``). Three presets:
   per step rewards an informative action. With 0.5 the immediate information gain dominates
   the value, which is what separates actions (see docs/agents.md for the measurements).
 * ``belief``: the belief-aware network (model ``belief``,
-  :class:`agents.networks.BeliefQNetwork` with the action-feature head) on ``PhysimEnv(observation="frames+belief")``;
-  16 parallel episodes, the ``fast`` replay and updates, Adam 1e-3 and gamma = 0: each action
+  :class:`agents.networks.BeliefQNetwork` with the action-feature head ``"near"``) on
+  ``PhysimEnv(observation="frames+belief")``; 16 parallel episodes, the ``fast`` replay,
+  8 minibatch updates per environment step, Adam 1e-3 and gamma = 0: each action
   is scored by its own expected information gain (a contextual bandit, as the greedy planner
   scores it), which needs no next-state evaluation. The models default to their preset
   (:func:`default_preset`).
@@ -131,8 +132,8 @@ _PRESET_FIELDS = {
     "fast": dict(n_envs=8, replay_capacity=20000, batch_size=64, updates_per_step=4,
                  double_q=True, gamma=0.5, chunk_episodes=40),
     "belief": dict(model="belief", n_envs=16, replay_capacity=20000, batch_size=64,
-                   updates_per_step=4, double_q=True, gamma=0.0, learning_rate=1e-3,
-                   chunk_episodes=40),
+                   updates_per_step=8, double_q=True, gamma=0.0, learning_rate=1e-3,
+                   belief_head="near", chunk_episodes=40),
 }
 
 

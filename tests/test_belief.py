@@ -115,7 +115,7 @@ def test_factored_head_adds_object_and_path_terms():
     np.testing.assert_allclose(d[a % 5 != 2], 0.0, atol=1e-5)
 
 
-@pytest.mark.parametrize("head", ["plain", "factored", "actions"])
+@pytest.mark.parametrize("head", ["plain", "factored", "actions", "near"])
 def test_q_of_the_taken_action_equals_its_entry(head):
     """net(obs, action) (what the loss uses) is net(obs)[action], for a batch."""
     net = make_network("belief", n_frames=10, belief_hidden=(32,), belief_head=head)
