@@ -1,0 +1,249 @@
+"""brax's PPO on the free-mouse task (issue 18): its settings, networks and trained policies.
+
+The trainer is ``brax.training.agents.ppo.train.train``, imported and called unchanged
+(:func:`ppo_kwargs` gives its keyword arguments); the networks are brax's
+``ppo_networks.make_ppo_networks`` with the layer sizes of :class:`MousePPOConfig`
+(:func:`network_factory`). A run's checkpoint is brax's own (``brax.training.agents.ppo.
+checkpoint``: the normaliser, policy and value parameters and ``ppo_network_config.json``),
+and :func:`load_policy` reads its parameters back with brax's ``checkpoint.load``.
+
+:class:`MousePPOConfig` is frozen and round-trips through JSON (``DIR/config.json``). The
+defaults (docs/mouse.md has the measurements behind them): 64 parallel games, unrolls of 16
+windows, 4 minibatches of 64 unrolls (4,096 windows per update, 4 passes), Adam 3e-4,
+entropy cost 1e-3, gamma 0.95 per window, GAE 0.95, observation normalisation with the
+normalised inputs clipped to +-5 (``obs_clip``), policy and value MLPs of 64 x 64, 1,572,864 windows (384 updates, 12 epochs). The run trains on the
+``small:8x8`` hypothesis space (``hypotheses``) and is evaluated on the reference space
+(``eval_hypotheses``): a window of the 65-world observer costs a sixth of the 1,025-world
+one, so the 15-minute budget holds 1.6 M windows instead of 200 k, and on the reference
+space PPO had not learned in 200 k (docs/mouse.md); the mouse observation's layout is the
+same on every space (:mod:`physim.mouse`), so the policy plays there unchanged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+from pathlib import Path
+from typing import Callable
+
+import jax.numpy as jnp
+
+from physim._brax import brax  # noqa: F401  (brax, without mujoco's import-time print)
+from brax.training import types
+from brax.training.acme import running_statistics
+from brax.training.agents.ppo import checkpoint as ppo_checkpoint
+from brax.training.agents.ppo import networks as ppo_networks
+
+from agents import ppo_compat
+from agents.config import TrainConfig, make_env as make_discrete_env, parse_hypotheses
+from physim.conditions import SPLITS
+from physim.mouse import MAX_WINDOWS, MouseEnv
+from physim.observer import TARGETS
+
+ppo_compat.ensure()  # brax's PPO calls jax.device_put_replicated (gone in jax 0.10)
+
+
+RUN_KIND = "mouse_ppo"
+
+
+def is_mouse_run(run_dir: Path) -> bool:
+    """Whether ``run_dir/config.json`` is a mouse PPO run's (its ``kind``)."""
+    path = Path(run_dir) / "config.json"
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and data.get("kind") == RUN_KIND
+
+
+@dataclasses.dataclass(frozen=True)
+class MousePPOConfig:
+    """Settings of one PPO run on the mouse task (``DIR/config.json``). Checked on creation
+    (ValueError), before anything is built or jitted."""
+
+    task: str = "mass"
+    seed: int = 0
+    kind: str = RUN_KIND           # marks a mouse run's config.json (is_mouse_run)
+    num_timesteps: int = 1_572_864  # environment steps (windows) in all; 384 updates
+    num_envs: int = 64
+    unroll_length: int = 16
+    batch_size: int = 64           # unrolls per minibatch
+    num_minibatches: int = 4
+    num_updates_per_batch: int = 4
+    learning_rate: float = 3e-4
+    entropy_cost: float = 1e-3
+    discounting: float = 0.95
+    gae_lambda: float = 0.95
+    clipping_epsilon: float = 0.2
+    max_grad_norm: float = 1.0
+    normalize_observations: bool = True
+    # normalised observations are clipped to [-obs_clip, obs_clip] (0: not clipped) inside
+    # the networks: a feature that never varied in training (std 1e-6) cannot blow up later
+    obs_clip: float = 5.0
+    policy_layers: tuple = (64, 64)
+    init_noise_std: float = 1.0    # the policy's initial std before tanh (brax's default 1)
+    value_layers: tuple = (64, 64)
+    num_evals: int = 13            # brax's epochs + 1 (12 epochs of 32 updates); checkpoints
+    # redraw every game's condition after each epoch (brax's auto-reset keeps it)
+    num_resets_per_eval: int = 1
+    hypotheses: str = "small:8x8"  # the space trained on: "reference" or "small:MxF"
+    eval_hypotheses: str = "reference"  # the space evaluate plays the run on
+    observation: str = "frames+belief"
+
+    def __post_init__(self):
+        if self.kind != RUN_KIND:
+            raise ValueError(f"MousePPOConfig.kind must be {RUN_KIND!r}, got {self.kind!r}")
+        if self.task not in TARGETS:
+            raise ValueError(f"task must be one of {TARGETS}, got {self.task!r}")
+        parse_hypotheses(self.hypotheses)
+        parse_hypotheses(self.eval_hypotheses)
+        object.__setattr__(self, "policy_layers", tuple(int(x) for x in self.policy_layers))
+        object.__setattr__(self, "value_layers", tuple(int(x) for x in self.value_layers))
+        for name in ("num_timesteps", "num_envs", "unroll_length", "batch_size",
+                     "num_minibatches", "num_updates_per_batch", "num_evals"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"MousePPOConfig.{name} must be an int >= 1, got {v!r}")
+        if self.num_resets_per_eval < 0:
+            raise ValueError("MousePPOConfig.num_resets_per_eval must be >= 0")
+        if (self.batch_size * self.num_minibatches) % self.num_envs:
+            raise ValueError(f"batch_size x num_minibatches ({self.batch_size} x "
+                             f"{self.num_minibatches}) must be a multiple of num_envs "
+                             f"({self.num_envs}), as brax's PPO requires")
+        if not 0.0 <= self.discounting <= 1.0 or not 0.0 <= self.gae_lambda <= 1.0:
+            raise ValueError("discounting and gae_lambda must lie in [0, 1]")
+        if not self.obs_clip >= 0:
+            raise ValueError(f"obs_clip must be >= 0, got {self.obs_clip!r}")
+        if not self.learning_rate > 0:
+            raise ValueError(f"learning_rate must be > 0, got {self.learning_rate!r}")
+        if not self.policy_layers or not self.value_layers or min(
+                self.policy_layers + self.value_layers) < 1:
+            raise ValueError("policy_layers and value_layers need at least one layer >= 1")
+
+    @property
+    def steps_per_update(self) -> int:
+        """Windows collected per PPO update: batch_size x num_minibatches x unroll_length."""
+        return self.batch_size * self.num_minibatches * self.unroll_length
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> "MousePPOConfig":
+        data = json.loads(text)
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - names
+        if unknown:
+            raise ValueError(f"unknown MousePPOConfig fields: {sorted(unknown)}")
+        data.setdefault("obs_clip", 0.0)  # runs from before the field trained unclipped
+        return cls(**data)
+
+
+def make_env(cfg: MousePPOConfig, split: str = "train") -> MouseEnv:
+    """The mouse task a run trains on (on ``cfg.hypotheses``); its conditions and hypothesis
+    space are the discrete task's for the same ``hypotheses`` (agents.config.make_env)."""
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}: expected one of {SPLITS}")
+    return _make_env(cfg.task, cfg.hypotheses, split, cfg.observation)
+
+
+def make_eval_env(cfg: MousePPOConfig, split: str = "test") -> MouseEnv:
+    """The mouse task a run is evaluated on: ``cfg.eval_hypotheses`` (the reference space
+    unless set). The observation's layout does not depend on the space, so a policy trained
+    on a small space plays here."""
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}: expected one of {SPLITS}")
+    return _make_env(cfg.task, cfg.eval_hypotheses, split, cfg.observation)
+
+
+@functools.lru_cache(maxsize=8)
+def _make_env(task: str, hypotheses: str, split: str, observation: str) -> MouseEnv:
+    discrete = make_discrete_env(TrainConfig(task=task, hypotheses=hypotheses), split)
+    return MouseEnv(task, split=split, space=discrete.space, conditions=discrete.conditions,
+                    observation=observation)
+
+
+def network_factory(cfg: MousePPOConfig) -> Callable:
+    """brax's ``make_ppo_networks`` with the run's layer sizes and initial noise, its inputs
+    clipped after brax's normalisation (:func:`clipped_ppo_networks`); a partial, so that
+    brax's checkpoint records the settings in ``ppo_network_config.json``."""
+    clip = cfg.obs_clip if cfg.normalize_observations else 0.0
+    return functools.partial(clipped_ppo_networks, obs_clip=clip,
+                             policy_hidden_layer_sizes=cfg.policy_layers,
+                             value_hidden_layer_sizes=cfg.value_layers,
+                             init_noise_std=cfg.init_noise_std)
+
+
+def clipped_ppo_networks(observation_size, action_size,
+                         preprocess_observations_fn=types.identity_observation_preprocessor,
+                         obs_clip: float = 0.0, policy_hidden_layer_sizes=(32,) * 4,
+                         value_hidden_layer_sizes=(256,) * 5, init_noise_std: float = 1.0):
+    """``ppo_networks.make_ppo_networks`` whose preprocessing (brax's running normalisation,
+    as ``ppo.train`` passes it) is followed by a clip to [-obs_clip, obs_clip] (0: none),
+    as brax's ``running_statistics.normalize(max_abs_value=...)`` would do; the other
+    arguments are ``make_ppo_networks``'s (their defaults too), named here so that brax's
+    checkpoint records them."""
+    if obs_clip > 0:
+        inner = preprocess_observations_fn
+
+        def preprocess_observations_fn(obs, params):
+            return jnp.clip(inner(obs, params), -obs_clip, obs_clip)
+
+    return ppo_networks.make_ppo_networks(
+        observation_size, action_size, preprocess_observations_fn=preprocess_observations_fn,
+        policy_hidden_layer_sizes=policy_hidden_layer_sizes,
+        value_hidden_layer_sizes=value_hidden_layer_sizes, init_noise_std=init_noise_std)
+
+
+def ppo_kwargs(cfg: MousePPOConfig) -> dict:
+    """Keyword arguments of ``brax.training.agents.ppo.train.train`` for ``cfg`` (all but the
+    environment, callbacks and checkpoint path). Brax's evaluator is off (``run_evals``
+    False: its games would cost as many windows as training); the progress callback gets
+    brax's training metrics instead (``log_training_metrics``, the finished episodes' mean
+    return and length, every update)."""
+    return dict(num_timesteps=cfg.num_timesteps, num_envs=cfg.num_envs,
+                episode_length=MAX_WINDOWS, unroll_length=cfg.unroll_length,
+                batch_size=cfg.batch_size, num_minibatches=cfg.num_minibatches,
+                num_updates_per_batch=cfg.num_updates_per_batch,
+                learning_rate=cfg.learning_rate, entropy_cost=cfg.entropy_cost,
+                discounting=cfg.discounting, gae_lambda=cfg.gae_lambda,
+                clipping_epsilon=cfg.clipping_epsilon, max_grad_norm=cfg.max_grad_norm,
+                normalize_observations=cfg.normalize_observations,
+                network_factory=network_factory(cfg), seed=cfg.seed, num_evals=cfg.num_evals,
+                num_resets_per_eval=cfg.num_resets_per_eval, run_evals=False,
+                log_training_metrics=True, training_metrics_steps=cfg.steps_per_update)
+
+
+def latest_checkpoint(run_dir: Path) -> Path:
+    """The newest of brax's checkpoint folders in ``run_dir/checkpoint`` (FileNotFoundError
+    if there is none)."""
+    steps = sorted(p for p in (Path(run_dir) / "checkpoint").glob("[0-9]" * 12) if p.is_dir())
+    if not steps:
+        raise FileNotFoundError(f"{run_dir}/checkpoint holds no brax checkpoint")
+    return steps[-1].absolute()
+
+
+def load_policy(run_dir: Path, deterministic: bool = True, obs_clip=None):
+    """(MousePPOConfig, policy) of the run in ``run_dir``, from its latest checkpoint;
+    ``policy(obs [N, D], key) -> (actions [N, 3], extras)`` (deterministic: the squashed
+    mean, as brax's ``deterministic_eval``).
+
+    The parameters are read by brax's ``ppo.checkpoint.load``; the network is rebuilt from
+    the run's config.json with :func:`network_factory`, and the policy made by brax's
+    ``make_inference_fn``. (brax 0.14.2's own ``load_policy`` cannot read the
+    ``ppo_network_config.json`` it writes for ``make_ppo_networks``: it looks up the
+    ``mean_kernel_init_fn`` it saved as null among its initialisers, a KeyError.)
+    ``obs_clip`` (a float) plays the run with that clip instead of the one it trained with
+    (the returned config says which was used)."""
+    cfg = MousePPOConfig.from_json((Path(run_dir) / "config.json").read_text())
+    if obs_clip is not None:
+        cfg = dataclasses.replace(cfg, obs_clip=float(obs_clip))
+    params = ppo_checkpoint.load(latest_checkpoint(run_dir))
+    env = make_eval_env(cfg, "test")
+    normalize = running_statistics.normalize if cfg.normalize_observations else (
+        lambda x, y: x)
+    network = network_factory(cfg)(env.observation_size, env.action_size,
+                                   preprocess_observations_fn=normalize)
+    make_policy = ppo_networks.make_inference_fn(network)
+    return cfg, make_policy(tuple(params), deterministic=deterministic)
