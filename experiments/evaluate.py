@@ -4,6 +4,7 @@
     python -m experiments.evaluate --model random --task T --seed S [--split test] --out OUT
     python -m experiments.evaluate --model eig --task T --seed S [--top-k K] [--candidates C]
         [--truths {top,sample}] [--split test] --out OUT
+    python -m experiments.evaluate --model random_mouse --task T --seed S [--split test] --out OUT
 
 The first plays the greedy policy of the trained run in DIR (its last checkpoint; several runs
 of one configuration, e.g. the seeds of ``train --seeds K``, share one compiled program); the second
@@ -14,6 +15,14 @@ condition, actions, target_bits and mismatched_bits (lists, one entry per action
 nearest_start and nearest_end (the distance from the controlled puck to its nearest other
 puck at the start and end of each action; null when no puck is controlled), done_step,
 solved; then prints a one-line JSON summary per run. Usage errors exit with code 2.
+
+The free-mouse task (docs/mouse.md): a ``--run`` of ``experiments.train_mouse`` (its
+config.json says ``"kind": "mouse_ppo"``) plays brax's deterministic policy of its latest
+checkpoint on the mouse task; ``--model random_mouse`` plays uniform actions in [-1, 1]^3
+(seeded by ``--seed``). Their rows (``agents.mouse_evaluation.game_records``) have
+condition, actions ([vx, vy, button] per window), held, target_bits, mismatched_bits (per
+10-frame window), done_step (windows), done_frame (interaction frames until 95%, or 960) and
+solved.
 """
 
 from __future__ import annotations
@@ -26,13 +35,13 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from agents import evaluation, planner, training
+from agents import evaluation, mouse_evaluation, mouse_ppo, planner, training
 from agents.config import TrainConfig, make_config, make_env
 from experiments import runs
 from physim.conditions import SPLITS
 from physim.observer import TARGETS
 
-EVAL_MODELS = ("random", "eig")
+EVAL_MODELS = ("random", "eig", "random_mouse")
 
 
 def load_policy(run_dir: Path):
@@ -57,13 +66,24 @@ def evaluate(cfg: TrainConfig, policy, split: str, seed: int) -> list[dict]:
     return evaluation.game_records(games, conditions)
 
 
+def evaluate_mouse(cfg: mouse_ppo.MousePPOConfig, policy, split: str, seed: int) -> list[dict]:
+    """Play every condition of ``split`` on the mouse task; the eval.jsonl rows."""
+    env = mouse_ppo.make_eval_env(cfg, split)
+    conditions = np.arange(env.n_conditions)
+    games = mouse_evaluation.play(env, policy, jax.random.PRNGKey(seed), conditions)
+    return mouse_evaluation.game_records(games, conditions)
+
+
 def summary(rows: list[dict]) -> dict:
     tgt = [sum(r["target_bits"]) for r in rows]
     mis = [sum(r["mismatched_bits"]) for r in rows]
-    return dict(games=len(rows), target_bits=float(np.mean(tgt)),
-                mismatched_bits=float(np.mean(mis)),
-                done_step=float(np.mean([r["done_step"] for r in rows])),
-                solved=float(np.mean([r["solved"] for r in rows])))
+    out = dict(games=len(rows), target_bits=float(np.mean(tgt)),
+               mismatched_bits=float(np.mean(mis)),
+               done_step=float(np.mean([r["done_step"] for r in rows])),
+               solved=float(np.mean([r["solved"] for r in rows])))
+    if rows and "done_frame" in rows[0]:
+        out["done_frame"] = float(np.mean([r["done_frame"] for r in rows]))
+    return out
 
 
 def main(argv=None):
@@ -83,10 +103,15 @@ def main(argv=None):
                     help="with --model eig: candidate actions per step (C, 645 = all)")
     ap.add_argument("--truths", choices=planner.TRUTH_MODES,
                     default=planner.PlannerConfig.truths, help="with --model eig")
+    ap.add_argument("--obs-clip", type=float, default=None,
+                    help="with --run of a mouse run: clip its normalised inputs to +-X "
+                         "instead of what it trained with")
     args = ap.parse_args(argv)
     runs.check_writable(ap, *([args.out] if args.out else args.run or []))
+    if args.obs_clip is not None and args.obs_clip < 0:
+        ap.error("--obs-clip must be >= 0")
     if (args.run is None) == (args.model is None):
-        ap.error("give exactly one of --run DIR or --model {random,eig}")
+        ap.error("give exactly one of --run DIR or --model {random,eig,random_mouse}")
     if args.run is not None:
         if args.out is not None and len(args.run) > 1:
             ap.error("--out works with a single --run (each run's eval.jsonl goes into it)")
@@ -96,6 +121,13 @@ def main(argv=None):
         jobs = []
         for d in args.run:
             try:
+                if mouse_ppo.is_mouse_run(d):
+                    cfg, brax_policy = mouse_ppo.load_policy(d, obs_clip=args.obs_clip)
+                    jobs.append((cfg, mouse_evaluation.brax_policy(brax_policy),
+                                 d if args.out is None else args.out, "mouse_ppo"))
+                    if args.obs_clip is not None:
+                        print(json.dumps(dict(run=str(d), obs_clip=cfg.obs_clip)))
+                    continue
                 cfg, policy = load_policy(d)
             except (FileNotFoundError, ValueError) as e:
                 ap.error(f"--run: {e}")
@@ -106,11 +138,18 @@ def main(argv=None):
         if args.out is None:
             ap.error(f"--model {args.model} needs --out")
         try:
-            cfg = make_config("paper", task=args.task, seed=args.seed,
-                              hypotheses=args.hypotheses, n_frames=args.frames)
+            if args.model == "random_mouse":
+                cfg = mouse_ppo.MousePPOConfig(task=args.task, seed=args.seed,
+                                               hypotheses=args.hypotheses,
+                                               eval_hypotheses=args.hypotheses)
+            else:
+                cfg = make_config("paper", task=args.task, seed=args.seed,
+                                  hypotheses=args.hypotheses, n_frames=args.frames)
         except ValueError as e:
             ap.error(str(e))
-        if args.model == "eig":
+        if args.model == "random_mouse":
+            policy = mouse_evaluation.random_mouse_policy()
+        elif args.model == "eig":
             try:
                 policy = planner.eig_policy(make_env(cfg, args.split), top_k=args.top_k,
                                             n_candidates=args.candidates, truths=args.truths)
@@ -120,7 +159,8 @@ def main(argv=None):
             policy = evaluation.random_policy()
         jobs = [(cfg, policy, args.out, args.model)]
     for cfg, policy, out, name in jobs:
-        rows = evaluate(cfg, policy, args.split, args.seed)
+        play = evaluate_mouse if isinstance(cfg, mouse_ppo.MousePPOConfig) else evaluate
+        rows = play(cfg, policy, args.split, args.seed)
         runs.atomic_write_text(out / "eval.jsonl", runs.jsonl_text(rows))
         print(json.dumps(dict(model=name, task=cfg.task, split=args.split, **summary(rows))))
     return 0

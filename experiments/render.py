@@ -3,6 +3,8 @@
     python -m experiments.render --run DIR --condition K --out FILE.mp4
     python -m experiments.render --model {random,eig} --task {mass,force} --condition K \\
         --out FILE.gif [--hypotheses small:MxF] [--frames T]
+    python -m experiments.render --model random_mouse --task {mass,force} --condition K \\
+        --out FILE.gif [--hypotheses small:MxF]
     common options: [--split {train,test}] [--seed S] [--fps 15] [--dpi 80] [--every 4]
 
 ``--run`` plays the greedy policy of the trained run in DIR (its latest checkpoint, as
@@ -33,7 +35,13 @@ about 0.1 s per action and 0.04-0.1 s per drawn frame. Prints a one-line JSON su
 with --model, a condition out of range, an unknown extension, ...) exit with code 2 and one
 ``error:`` line before anything is compiled.
 
-Functions: :func:`play_game` (JAX; returns a :class:`Game` of numpy arrays),
+The free-mouse task (docs/mouse.md): ``--run`` of an ``experiments.train_mouse`` run (brax's
+deterministic policy) or ``--model random_mouse`` (uniform actions in [-1, 1]^3) draws the
+game the same way, one segment per 10-frame window (segment 0: the passive window's last 10
+frames, the first observation), the held puck as the controlled one, and the window's
+velocity and button in the title.
+
+Functions: :func:`play_game`, :func:`play_mouse_game` (JAX; returns a :class:`Game` of numpy arrays),
 :func:`frame_schedule` and :func:`draw_frame` (matplotlib only, no JAX), :func:`write_video`.
 """
 
@@ -52,7 +60,7 @@ from typing import Iterable, Optional
 import numpy as np
 
 EXTENSIONS = (".mp4", ".gif")
-MODELS = ("random", "eig")
+MODELS = ("random", "eig", "random_mouse")
 BASE_SIZE_IN = (8.0, 3.6)  # figure size in inches: 640 x 288 pixels at the default dpi 80
 PUCK_COLOURS = ("#1f77b4", "#2ca02c", "#9467bd", "#8c564b")
 ATTRACT, REPEL = "#1f5fbf", "#d62728"
@@ -77,7 +85,9 @@ class Game:
     segment (row 0 uniform); mass_entropy / force_entropy [A + 1] (bits); target_bits [A + 1]
     (cumulative reward after each segment); true_masses [4], true_forces [4, 4];
     true_mass_index / true_force_index: the truth in the space; space_masses [M, 4];
-    width, height, radius, wall (half-thickness): the world's lengths in metres.
+    width, height, radius, wall (half-thickness): the world's lengths in metres;
+    segment: what a segment is called in the title ("action", or "window" in a mouse game);
+    labels: the title's name of each segment 1..A (None: the discrete action's name).
     """
 
     task: str
@@ -104,6 +114,8 @@ class Game:
     height: float = 4.0
     radius: float = 0.25
     wall: float = 0.2
+    segment: str = "action"
+    labels: Optional[tuple] = None
 
     @property
     def interior(self) -> tuple[float, float, float, float]:
@@ -193,6 +205,86 @@ def play_game(env, policy, condition: int, key, label: str = "", split: str = ""
         done=bool(float(state.done) > 0), width=env.cfg_world.width,
         height=env.cfg_world.height, radius=env.cfg_world.radius,
         wall=env.cfg_world.wall_half_thickness)
+
+
+@functools.lru_cache(maxsize=8)
+def _mouse_programs(env, act):
+    """(reset, step) of a mouse game, jitted once per (environment, action function)."""
+    import jax
+    import jax.numpy as jnp
+
+    from physim import observer as O
+    from physim.mouse import MAX_CURSOR_SPEED, clean_action, window_path
+
+    m, f = env.space.n_masses, env.space.n_forces
+
+    def belief(state):
+        s = O.posterior_summary(state.info["belief"], m, f)
+        return dict(mass=jnp.exp(s["log_mass_marginal"]), force=jnp.exp(s["log_force_marginal"]),
+                    mass_h=s["mass_entropy"], force_h=s["force_entropy"],
+                    bits=state.info["cum_reward"])
+
+    @jax.jit
+    def reset(condition):
+        state = env.reset_to(condition)
+        return state, belief(state)
+
+    @jax.jit
+    def step(params, key, state):
+        a = clean_action(act(params, key, state.obs[None])[0])
+        cursor = state.pipeline_state.episode.cursor
+        path = window_path(cursor, a[:2] * jnp.float32(MAX_CURSOR_SPEED))
+        nxt = env.step(state, a)
+        return nxt, a, nxt.info["held"], path, belief(nxt)
+
+    return reset, step
+
+
+def play_mouse_game(env, policy, condition: int, key, label: str = "",
+                    split: str = "") -> Game:
+    """Play one mouse game of ``condition`` (a :class:`physim.mouse.MouseEnv`) with ``policy``
+    (an :class:`agents.mouse_evaluation.MousePolicy`), one jitted window at a time until
+    done (at most 96 windows); segments are windows."""
+    import jax
+    import jax.numpy as jnp
+
+    from physim.mouse import MAX_WINDOWS
+
+    reset, step = _mouse_programs(env, policy.act)
+    state, bel = reset(jnp.int32(condition))
+    t = np.asarray(state.info["observation"]).shape[0]
+    obs = [np.asarray(state.info["observation"])]
+    cursor, obj, actions, beliefs, labels = [np.full((t, 2), np.nan, np.float32)], [0], [], \
+        [bel], []
+    for _ in range(MAX_WINDOWS):
+        key, k = jax.random.split(key)
+        state, a, held, path, bel = step(policy.params, k, state)
+        a = np.asarray(a)
+        obs.append(np.asarray(state.info["observation"]))
+        cursor.append(np.asarray(path))
+        obj.append(int(held))
+        actions.append(a)
+        beliefs.append(bel)
+        labels.append(f"velocity ({a[0]:+.2f}, {a[1]:+.2f}), button {a[2]:+.2f}, "
+                      + (f"holding puck {int(held)}" if int(held) else "nothing held"))
+        if float(state.done) > 0:
+            break
+    beliefs = jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *beliefs)
+    conds = env.conditions
+    return Game(
+        task=env.target, split=split, condition=int(condition),
+        policy=label, pos=np.stack(obs)[..., 2:4], cursor=np.stack(cursor),
+        obj=np.asarray(obj, np.int32), actions=np.asarray(actions, np.float32).reshape(-1, 3),
+        mass_marginal=beliefs["mass"], force_marginal=beliefs["force"],
+        mass_entropy=beliefs["mass_h"], force_entropy=beliefs["force_h"],
+        target_bits=beliefs["bits"], true_masses=np.asarray(conds.masses[condition]),
+        true_forces=np.asarray(conds.forces[condition]),
+        true_mass_index=int(conds.mass_index[condition]),
+        true_force_index=int(conds.force_index[condition]),
+        space_masses=np.asarray(env.space.masses), initial_entropy=float(env.initial_entropy),
+        done=bool(float(state.done) > 0), width=env.cfg_world.width,
+        height=env.cfg_world.height, radius=env.cfg_world.radius,
+        wall=env.cfg_world.wall_half_thickness, segment="window", labels=tuple(labels))
 
 
 # --- drawing (matplotlib, no JAX) ----------------------------------------------------------
@@ -360,6 +452,8 @@ def _title(game: Game, s: int, b: int) -> str:
         head += f", {game.policy}"
     if s == 0:
         what = "passive window (no action yet)"
+    elif game.labels is not None:
+        what = f"{game.segment} {s}/{game.n_actions}: {game.labels[s - 1]}"
     else:
         what = f"action {s}/{game.n_actions}: {action_name(int(game.actions[s - 1]))}"
     bits = (f"{game.target_bits[b]:.2f} of {game.initial_entropy:.2f} {game.task} bits found "
@@ -530,9 +624,56 @@ def _config(ap, args):
         ap.error(str(e))
 
 
+def _mouse_game(ap, args) -> Game:
+    """The mouse game of ``--run`` (a mouse run) or ``--model random_mouse``; usage errors
+    exit 2 before anything is compiled."""
+    from agents import mouse_evaluation, mouse_ppo
+
+    if args.out.suffix.lower() not in EXTENSIONS:
+        ap.error(f"--out: unknown extension {args.out.suffix!r} (expected .mp4 or .gif)")
+    from experiments.runs import check_writable
+    check_writable(ap, args.out.parent)
+    if args.fps <= 0 or args.dpi <= 0 or args.every < 1:
+        ap.error("--fps and --dpi must be > 0 and --every >= 1")
+    if args.frames is not None:
+        ap.error("--frames: a mouse game's windows are 10 frames")
+    if args.run is not None:
+        if args.task is not None or args.hypotheses is not None:
+            ap.error("--task / --hypotheses go with --model (a run has its own)")
+        try:
+            cfg, brax_policy = mouse_ppo.load_policy(args.run)
+        except (FileNotFoundError, ValueError) as e:
+            ap.error(f"--run: {e}")
+        policy, label = mouse_evaluation.brax_policy(brax_policy), "mouse PPO (deterministic)"
+    else:
+        if args.task is None:
+            ap.error("--model random_mouse needs --task")
+        try:
+            space = args.hypotheses or "reference"
+            cfg = mouse_ppo.MousePPOConfig(task=args.task, seed=args.seed, hypotheses=space,
+                                           eval_hypotheses=space)
+        except ValueError as e:
+            ap.error(str(e))
+        policy, label = mouse_evaluation.random_mouse_policy(), "random mouse actions"
+    env = mouse_ppo.make_eval_env(cfg, args.split)
+    if not 0 <= args.condition < env.n_conditions:
+        ap.error(f"--condition {args.condition} out of range 0..{env.n_conditions - 1} for "
+                 f"the {args.split} split")
+    import jax
+
+    return play_mouse_game(env, policy, args.condition, jax.random.PRNGKey(args.seed), label,
+                           args.split)
+
+
 def main(argv: Optional[list] = None) -> int:
     ap = _parser()
     args = ap.parse_args(argv)
+    from agents.mouse_ppo import is_mouse_run
+
+    if args.model == "random_mouse" or (args.run is not None and args.model is None
+                                        and is_mouse_run(args.run)):
+        game = _mouse_game(ap, args)
+        return _write(args, game)
     cfg = _config(ap, args)
 
     from agents.config import make_env
@@ -562,11 +703,16 @@ def main(argv: Optional[list] = None) -> int:
 
     game = play_game(env, policy, args.condition, jax.random.PRNGKey(args.seed), label,
                      args.split)
+    return _write(args, game)
+
+
+def _write(args, game: Game) -> int:
+    """Draw ``game`` into ``args.out`` and print the summary line."""
     frames = render_frames(game, args.every, args.dpi, hold=max(1, round(args.fps)))
     n = write_video(args.out, frames, args.fps)
     print(json.dumps(dict(out=str(args.out), bytes=os.path.getsize(args.out), frames=n,
                           task=game.task, split=args.split, condition=args.condition,
-                          policy=label, actions=game.n_actions,
+                          policy=game.policy, actions=game.n_actions,
                           target_bits=round(float(game.target_bits[-1]), 4), done=game.done)))
     return 0
 
