@@ -53,9 +53,10 @@ from experiments.workers import run_module, run_pool
 from physim.observer import TARGETS
 
 
-QUICK_BELIEF_EPISODES = 100
-"""The belief agent's training episodes in ``--quick`` (an eighth of its default budget, so
-that the quick reproduction stays under 10 minutes)."""
+QUICK_BELIEF_EPISODES = 64
+"""The belief agent's training episodes in ``--quick`` (a twelfth of its default budget, so
+that the quick reproduction stays under 10 minutes: at 100 episodes with the preset's 8
+updates per step, ``make run`` from a fresh clone took 617 s)."""
 
 
 @dataclasses.dataclass(frozen=True)
