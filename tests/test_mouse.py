@@ -1,0 +1,313 @@
+"""The free-mouse task (physim.mouse), brax's training wrappers on it, and brax's PPO run
+end to end through experiments.train_mouse / evaluate (issue 18). Small spaces throughout."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from physim._brax import brax
+from agents.mouse_ppo import MousePPOConfig, is_mouse_run, make_env
+from physim import observer as O
+from physim.actions import encode_action
+from physim.mouse import (ACTION_SIZE, MAX_CURSOR_SPEED, MAX_WINDOWS, MouseEnv, clean_action,
+                          grab, window_path)
+
+SMALL = "small:4x4"
+
+
+@pytest.fixture(scope="module")
+def env() -> MouseEnv:
+    """The mass task on a 4 x 4 space, test split, without pruning (one physics program per
+    step: a quicker compile; the semantics tested here do not depend on it)."""
+    small = make_env(MousePPOConfig(task="mass", hypotheses=SMALL), "test")
+    return MouseEnv("mass", split="test", cfg_obs=O.ObserverConfig(prune=False),
+                    space=small.space, conditions=small.conditions)
+
+
+@pytest.fixture(scope="module")
+def step(env):
+    return jax.jit(env.step)
+
+
+def _at(state, cursor, held=0):
+    """``state`` with the mouse cursor at ``cursor`` and ``held`` held."""
+    ms = state.pipeline_state
+    ms = ms.replace(episode=ms.episode.replace(cursor=jnp.asarray(cursor, jnp.float32)),
+                    held=jnp.asarray(held, jnp.int32))
+    return state.replace(pipeline_state=ms)
+
+
+def test_registered_with_brax_and_sizes():
+    e = brax.envs.get_environment("physim_force_mouse", split="test", condition=0)
+    assert isinstance(e, MouseEnv) and e.target == "force"
+    assert e.action_size == ACTION_SIZE == 3
+    assert e.observation_size == 160 + 73 + 10 == 243
+    assert MouseEnv("mass", observation="frames").observation_size == 170
+    # the scale: the steepest per-frame step of the 645 eased paths (elastic easing's y)
+    assert MAX_CURSOR_SPEED == pytest.approx(0.37468, abs=1e-4)
+    with pytest.raises(ValueError, match="resync_frames"):
+        MouseEnv("mass", cfg_obs=O.ObserverConfig(resync_frames=5))
+
+
+def test_reset_is_the_discrete_reset(env):
+    s = env.reset_to(3)
+    base = env.discrete.reset_to(3)
+    assert s.obs.shape == (env.observation_size,)
+    np.testing.assert_array_equal(np.asarray(s.info["observation"]),
+                                  np.asarray(base.info["observation"])[-10:])
+    np.testing.assert_array_equal(np.asarray(s.info["world"].pos),
+                                  np.asarray(base.info["world"].pos))
+    np.testing.assert_array_equal(np.asarray(s.info["cursor"]), [0.25, 0.25])
+    assert int(s.info["held"]) == 0 and int(s.info["windows"]) == 0
+    assert env.observation_size == 243  # the same layout as on the reference space
+    assert np.all(np.asarray(s.obs)[-8:-3] == [1, 0, 0, 0, 0])  # nothing held
+
+
+def test_wrong_shape_raises_before_tracing(env, step):
+    s = env.reset_to(0)
+    for bad in ([0.1, 0.2], np.zeros(4), np.zeros((1, 3)), 0.5, jnp.zeros((3, 1))):
+        with pytest.raises(ValueError, match="vector of 3"):
+            env.step(s, bad)
+    with pytest.raises(ValueError, match="vector of 3"):
+        step(s, jnp.zeros((2,)))  # traced: the shape is still checked
+    with pytest.raises(ValueError, match="numeric"):
+        env.step(s, np.array(["a", "b", "c"]))
+
+
+def test_nan_and_out_of_range_are_clipped(env, step):
+    np.testing.assert_array_equal(
+        np.asarray(clean_action(jnp.array([jnp.nan, 7.0, -jnp.inf]))), [0.0, 1.0, -1.0])
+    s = env.reset_to(1)
+    a = step(s, jnp.array([jnp.nan, 5.0, -jnp.inf]))
+    b = step(s, jnp.array([0.0, 1.0, -1.0]))
+    np.testing.assert_array_equal(np.asarray(a.obs), np.asarray(b.obs))
+    assert np.isfinite(np.asarray(a.obs)).all()
+    # y at full speed for 10 frames from 0.25, clipped at the box's top edge 3.75
+    np.testing.assert_allclose(np.asarray(a.info["cursor"]), [0.25, 3.75])
+    c = step(s, jnp.array([0.5, 0.0, 0.0]))  # half speed in x, button 0 = released
+    np.testing.assert_allclose(np.asarray(c.info["cursor"]),
+                               [0.25 + 10 * 0.5 * MAX_CURSOR_SPEED, 0.25], rtol=1e-6)
+    assert int(c.info["held"]) == 0
+
+
+def test_grab_hold_release(env, step):
+    s = env.reset_to(2)
+    pos = np.asarray(s.info["world"].pos)
+    # button up over puck 3 grabs nothing; button down grabs it (within one radius)
+    over = pos[2] + np.array([0.1, -0.1])
+    s1 = step(_at(s, over), jnp.array([0.0, 0.0, -1.0]))
+    assert int(s1.info["held"]) == 0
+    # the mouse features: the action that reaches the nearest puck, and whether one is under
+    p1, c1 = np.asarray(s1.info["world"].pos), np.asarray(s1.info["cursor"])
+    d1 = np.linalg.norm(p1 - c1, axis=1)
+    reach = np.clip((p1[np.argmin(d1)] - c1) / (10 * MAX_CURSOR_SPEED), -1, 1)
+    np.testing.assert_allclose(np.asarray(s1.obs)[-3:-1], reach, atol=1e-6)
+    assert float(s1.obs[-1]) == float(d1.min() <= env.cfg_world.radius)
+    s1 = step(_at(s, over), jnp.array([0.3, 0.0, 1.0]))
+    assert int(s1.info["held"]) == 3
+    assert np.asarray(s1.obs)[-8:-3].tolist() == [0, 0, 0, 1, 0]
+    # held while the button stays down, even far from the puck; released when it goes up
+    s2 = step(s1, jnp.array([-1.0, 1.0, 0.2]))
+    assert int(s2.info["held"]) == 3
+    s3 = step(s2, jnp.array([0.0, 0.0, -0.01]))
+    assert int(s3.info["held"]) == 0
+    # nothing within a radius: nothing grabbed
+    far = pos[2] + np.array([0.26, 0.0])
+    if np.min(np.linalg.norm(pos - far, axis=1)) > env.cfg_world.radius:
+        assert int(step(_at(s, far), jnp.array([0.0, 0.0, 1.0])).info["held"]) == 0
+    # the pure rule: nearest of two under the cursor, an already held puck kept
+    p = jnp.array([[1.0, 1.0], [1.3, 1.0], [3.0, 3.0], [4.0, 1.0]])
+    assert int(grab(0, 1.0, jnp.array([1.2, 1.0]), p, 0.25)) == 2
+    assert int(grab(4, 1.0, jnp.array([1.2, 1.0]), p, 0.25)) == 4
+    assert int(grab(4, -1.0, jnp.array([1.2, 1.0]), p, 0.25)) == 0
+
+
+def test_four_windows_observe_as_one_action(env, step):
+    """Four windows along a discrete action's path give that action's belief: the mouse
+    task is the discrete one at a finer clock."""
+    base = env.discrete
+    s = env.reset_to(4)
+    pos = np.asarray(s.info["world"].pos)
+    start = pos[0] + np.array([0.05, 0.0])  # over puck 1
+    d = base.reset_to(4)
+    d = d.replace(pipeline_state=d.pipeline_state.replace(cursor=jnp.asarray(start, jnp.float32)))
+    d = base.step(d, encode_action(3, 1))  # "right, puck 1": 1 m in +x over 40 frames
+    m = _at(s, start)
+    v = 1.0 / 40 / MAX_CURSOR_SPEED  # 0.025 m per frame, as the discrete path
+    for _ in range(4):
+        m = step(m, jnp.array([v, 0.0, 1.0]))
+    assert int(m.info["held"]) == 1 and int(m.info["windows"]) == 4
+    assert int(m.info["done_frame"]) == 40
+    np.testing.assert_allclose(np.asarray(m.info["cursor"]), np.asarray(d.info["cursor"]),
+                               atol=1e-5)
+    np.testing.assert_allclose(np.asarray(m.info["world"].pos), np.asarray(d.info["world"].pos),
+                               atol=1e-4)
+    assert float(m.info["cum_reward"]) == pytest.approx(float(d.info["cum_reward"]), abs=1e-3)
+    assert float(d.info["cum_reward"]) > 0.1  # the check is not about a belief that stayed put
+
+
+def test_window_path_and_limits():
+    path = window_path(jnp.array([1.0, 1.0]), jnp.array([0.1, -0.2]))
+    assert path.shape == (10, 2)
+    np.testing.assert_allclose(np.asarray(path[0]), [1.1, 0.8], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(path[-1]), [2.0, 0.25], rtol=1e-6)  # y clipped
+    assert MAX_WINDOWS == 96
+
+
+def test_brax_training_wrappers_and_auto_reset(env):
+    """brax.envs.training.wrap (vmap, episode, auto-reset) runs the environment, and the
+    auto-reset after ``done`` gives a fresh episode."""
+    wrapped = brax.envs.training.wrap(env, episode_length=3)
+    assert isinstance(wrapped, brax.envs.training.AutoResetWrapper)
+    s0 = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(0), 2))
+    assert s0.obs.shape == (2, env.observation_size)
+    step = jax.jit(wrapped.step)
+    a = jnp.array([[0.3, 0.2, 1.0], [-0.4, 0.1, -1.0]])
+    s = s0
+    for t in range(3):
+        s = step(s, a)
+        assert s.obs.shape == (2, env.observation_size)
+        assert np.asarray(s.done).tolist() == ([0.0, 0.0] if t < 2 else [1.0, 1.0])
+    # the episode wrapper ended both games (episode_length 3): auto-reset restored the start
+    ms = s.pipeline_state
+    assert np.asarray(ms.episode.n_actions).tolist() == [0, 0]
+    assert np.asarray(ms.held).tolist() == [0, 0]
+    np.testing.assert_array_equal(np.asarray(ms.episode.cum_reward), [0.0, 0.0])
+    np.testing.assert_array_equal(np.asarray(ms.episode.belief.log_posterior),
+                                  np.asarray(s0.pipeline_state.episode.belief.log_posterior))
+    np.testing.assert_array_equal(np.asarray(s.obs), np.asarray(s0.obs))
+    assert np.asarray(s.info["episode_metrics"]["length"]).tolist() == [3.0, 3.0]
+    s = step(s, a)  # and the next step plays on from there: its first window
+    assert np.asarray(s.pipeline_state.episode.n_actions).tolist() == [1, 1]
+    assert np.asarray(s.info["steps"]).tolist() == [1.0, 1.0]
+
+
+def test_env_done_at_95_percent(env, step):
+    """``done`` comes from the environment itself once 95% of the target entropy is found
+    (here: a puck grabbed and swung), and the auto-reset wrapper resets on it."""
+    s = env.reset_to(0)
+    pos = np.asarray(s.info["world"].pos)
+    s = _at(s, pos[1])
+    for t in range(MAX_WINDOWS):
+        s = step(s, jnp.array([np.cos(t), np.sin(t), 1.0]))
+        if float(s.done):
+            break
+    assert float(s.done) == 1.0
+    assert float(s.info["cum_reward"]) >= env.done_threshold or int(s.info["windows"]) == 96
+    assert int(s.info["done_frame"]) == 10 * int(s.info["windows"]) <= 960
+
+
+def test_networks_clip_normalised_inputs():
+    """A feature that never varied in training (std at brax's floor of 1e-6) cannot blow the
+    policy up later: the normalised inputs are clipped to +-obs_clip."""
+    from brax.training.acme import running_statistics
+
+    from agents.mouse_ppo import network_factory
+
+    key = jax.random.PRNGKey(0)
+    norm = running_statistics.init_state(jax.ShapeDtypeStruct((6,), jnp.float32))
+    norm = norm.replace(std=norm.std.at[2].set(1e-6))
+    obs = jnp.array([[0.1, -0.2, 0.0, 0.3, 0.5, -0.4]])
+    out = {}
+    for clip in (5.0, 0.0):
+        net = network_factory(MousePPOConfig(obs_clip=clip))(
+            6, 3, preprocess_observations_fn=running_statistics.normalize)
+        params = net.policy_network.init(key)
+        f = lambda o: net.policy_network.apply(norm, params, o)  # noqa: E731
+        out[clip] = (f(obs), f(obs.at[0, 2].set(0.03)), f(obs.at[0, 2].set(5e-6)))
+    clipped, raw = out[5.0], out[0.0]
+    # 0.03 / 1e-6 = 3e4 normalised: clipped to 5, the same as an input that normalises to 5
+    np.testing.assert_allclose(np.asarray(clipped[1]), np.asarray(clipped[2]), rtol=1e-5)
+    assert float(jnp.max(jnp.abs(clipped[1] - clipped[0]))) < 10.0
+    assert float(jnp.max(jnp.abs(raw[1] - raw[0]))) > 100.0  # what the clip prevents
+    assert MousePPOConfig.from_json('{"task": "mass"}').obs_clip == 0.0  # older runs: unclipped
+
+
+def _tiny(tmp_path, task="mass"):
+    return ["--task", task, "--hypotheses", SMALL, "--set", f"eval_hypotheses={SMALL}",
+            "--episodes", "1", "--seed", "0",
+            "--out", str(tmp_path), "--no-progress", "--set", "num_envs=4",
+            "--set", "unroll_length=4", "--set", "batch_size=4", "--set", "num_minibatches=2",
+            "--set", "num_evals=2", "--set", "policy_layers=8", "--set", "value_layers=8"]
+
+
+@pytest.mark.slow  # about 2.5 min on one core: three compiles of the physics
+def test_train_mouse_runs_brax_ppo_and_evaluate_plays_it(tmp_path, capsys):
+    """brax's PPO (imported, unchanged) trains a tiny run; evaluate plays it and random mouse
+    actions; both write done_frame."""
+    from brax.training.agents.ppo import train as ppo_train
+
+    from experiments import evaluate, train_mouse
+
+    assert train_mouse.ppo_train is ppo_train
+    run = tmp_path / "run"
+    assert train_mouse.main(_tiny(run)) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["steps"] == 96 and summary["task"] == "mass"
+    cfg = MousePPOConfig.from_json((run / "config.json").read_text())
+    assert cfg.num_timesteps == 96 and cfg.hypotheses == SMALL and is_mouse_run(run)
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows if r["kind"] == "episode"] == [32, 64, 96]
+    assert all("episode/policy_loss" in r for r in rows if r["kind"] == "episode")
+    assert [r["step"] for r in rows if r["kind"] == "training"] == [96]
+    ckpt = sorted((run / "checkpoint").iterdir())
+    assert [p.name for p in ckpt] == ["000000000096"]
+    assert (ckpt[0] / "ppo_network_config.json").is_file()
+
+    assert evaluate.main(["--run", str(run), "--split", "test"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["model"] == "mouse_ppo" and out["games"] == 20
+    games = [json.loads(line) for line in (run / "eval.jsonl").read_text().splitlines()]
+    assert len(games) == 20
+    for g in games:
+        assert g["done_frame"] == 10 * g["done_step"] <= 960
+        assert len(g["target_bits"]) == len(g["actions"]) == len(g["held"]) == g["done_step"]
+        assert all(len(a) == 3 and all(-1 <= x <= 1 for x in a) for a in g["actions"])
+        if g["solved"]:  # 95% of log2(4) = 2 bits, or the game ran out of frames
+            assert sum(g["target_bits"]) >= 0.95 * 2.0 - 1e-4
+        else:
+            assert g["done_frame"] == 960 and sum(g["target_bits"]) < 0.95 * 2.0 + 1e-4
+
+    rnd = tmp_path / "random"
+    assert evaluate.main(["--model", "random_mouse", "--task", "mass", "--hypotheses", SMALL,
+                          "--seed", "1", "--out", str(rnd)]) == 0
+    capsys.readouterr()
+    r_games = [json.loads(line) for line in (rnd / "eval.jsonl").read_text().splitlines()]
+    assert len(r_games) == 20 and all(g["done_frame"] == 10 * g["done_step"] for g in r_games)
+    # seeded: the same seed plays the same actions
+    assert evaluate.main(["--model", "random_mouse", "--task", "mass", "--hypotheses", SMALL,
+                          "--seed", "1", "--out", str(tmp_path / "again")]) == 0
+    again = [json.loads(line) for line in (tmp_path / "again" / "eval.jsonl").read_text()
+             .splitlines()]
+    assert again == r_games
+
+
+def test_train_mouse_usage_errors(tmp_path, capsys):
+    from experiments import train_mouse
+
+    for bad in (["--episodes", "0"], ["--set", "num_envs=3"], ["--set", "kind=x"],
+                ["--set", "nope=1"], ["--episodes", "1", "--timesteps", "5"]):
+        with pytest.raises(SystemExit) as e:
+            train_mouse.main(["--out", str(tmp_path / "x")] + bad)
+        assert e.value.code == 2
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:  # an unwritable --out: one line, nothing else
+        train_mouse.main(["--out", "/proc/physim-test-out/run"])
+    assert e.value.code == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and len(cap.err.strip().splitlines()) == 1
+    assert "cannot write there" in cap.err
+    (tmp_path / "taken").mkdir()
+    (tmp_path / "taken" / "config.json").write_text("{}")
+    with pytest.raises(SystemExit):
+        train_mouse.main(["--out", str(tmp_path / "taken")])
+    capsys.readouterr()
+    with pytest.raises(ValueError, match="multiple of num_envs"):
+        MousePPOConfig(num_envs=3)
+    with pytest.raises(ValueError, match="task"):
+        MousePPOConfig(task="mouse")
