@@ -2,6 +2,7 @@
 2 and one ``error:`` line (no traceback, nothing half-written), and no upstream import noise
 ("Failed to import warp" from mujoco's mjx, which brax pulls in) reaches a command's output."""
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -78,5 +79,16 @@ def test_reproduce_ends_with_the_report_path_and_the_agents_table(capsys):
     assert lines[0] == f"report: {ROOT / 'docs' / 'results' / 'report.md'}"
     assert lines[1].startswith("| policy | mass: actions to 95% | p vs random | force:")
     rows = {line.split(" | ")[0].strip("| "): line for line in lines[3:]}
-    assert list(rows) == ["random", "MLP", "MLP + target", "RQN", "EIG planner"]
-    assert "| 6.68 | 0.0012 | 8.22 | 0.29 |" in rows["RQN"]
+    stats = json.loads((ROOT / "docs" / "results" / "stats.json").read_text())
+    order = {"mlp": "MLP", "mlp_target": "MLP + target", "rqn": "RQN", "belief": "belief",
+             "eig": "EIG planner"}
+    present = [label for key, label in order.items() if key in stats["tasks"]["mass"]["vs_random"]]
+    assert list(rows) == ["random"] + present
+    assert present[-1] == "EIG planner" and "RQN" in present
+    # each agent's cells are the pooled means and Welch p of stats.json, task by task
+    for key, label in order.items():
+        if label not in rows:
+            continue
+        cells = [f"{d['done_step']['a']['mean']:.2f} | {d['done_step']['welch']['p']:.2g}"
+                 for d in (stats["tasks"][t]["vs_random"][key] for t in ("mass", "force"))]
+        assert f"| {cells[0]} | {cells[1]} |" in rows[label]
