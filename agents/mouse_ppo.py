@@ -81,6 +81,10 @@ class MousePPOConfig:
     # normalised observations are clipped to [-obs_clip, obs_clip] (0: not clipped) inside
     # the networks: a feature that never varied in training (std 1e-6) cannot blow up later
     obs_clip: float = 5.0
+    # inputs whose running standard deviation is at most obs_min_std (brax floors it at 1e-6)
+    # never varied in training: they are fed as 0, the value they always had there, so that
+    # a policy trained on a small space ignores them on the reference space (0: not applied)
+    obs_min_std: float = 1e-4
     policy_layers: tuple = (64, 64)
     init_noise_std: float = 1.0    # the policy's initial std before tanh (brax's default 1)
     value_layers: tuple = (64, 64)
@@ -115,6 +119,8 @@ class MousePPOConfig:
             raise ValueError("discounting and gae_lambda must lie in [0, 1]")
         if not self.obs_clip >= 0:
             raise ValueError(f"obs_clip must be >= 0, got {self.obs_clip!r}")
+        if not self.obs_min_std >= 0:
+            raise ValueError(f"obs_min_std must be >= 0, got {self.obs_min_std!r}")
         if not self.learning_rate > 0:
             raise ValueError(f"learning_rate must be > 0, got {self.learning_rate!r}")
         if not self.policy_layers or not self.value_layers or min(
@@ -137,6 +143,7 @@ class MousePPOConfig:
         if unknown:
             raise ValueError(f"unknown MousePPOConfig fields: {sorted(unknown)}")
         data.setdefault("obs_clip", 0.0)  # runs from before the field trained unclipped
+        data.setdefault("obs_min_std", 0.0)  # and fed every input as normalised
         return cls(**data)
 
 
@@ -169,7 +176,8 @@ def network_factory(cfg: MousePPOConfig) -> Callable:
     clipped after brax's normalisation (:func:`clipped_ppo_networks`); a partial, so that
     brax's checkpoint records the settings in ``ppo_network_config.json``."""
     clip = cfg.obs_clip if cfg.normalize_observations else 0.0
-    return functools.partial(clipped_ppo_networks, obs_clip=clip,
+    min_std = cfg.obs_min_std if cfg.normalize_observations else 0.0
+    return functools.partial(clipped_ppo_networks, obs_clip=clip, obs_min_std=min_std,
                              policy_hidden_layer_sizes=cfg.policy_layers,
                              value_hidden_layer_sizes=cfg.value_layers,
                              init_noise_std=cfg.init_noise_std)
@@ -177,18 +185,26 @@ def network_factory(cfg: MousePPOConfig) -> Callable:
 
 def clipped_ppo_networks(observation_size, action_size,
                          preprocess_observations_fn=types.identity_observation_preprocessor,
-                         obs_clip: float = 0.0, policy_hidden_layer_sizes=(32,) * 4,
+                         obs_clip: float = 0.0, obs_min_std: float = 0.0,
+                         policy_hidden_layer_sizes=(32,) * 4,
                          value_hidden_layer_sizes=(256,) * 5, init_noise_std: float = 1.0):
     """``ppo_networks.make_ppo_networks`` whose preprocessing (brax's running normalisation,
     as ``ppo.train`` passes it) is followed by a clip to [-obs_clip, obs_clip] (0: none),
-    as brax's ``running_statistics.normalize(max_abs_value=...)`` would do; the other
-    arguments are ``make_ppo_networks``'s (their defaults too), named here so that brax's
-    checkpoint records them."""
-    if obs_clip > 0:
+    as brax's ``running_statistics.normalize(max_abs_value=...)`` would do, and by zeroing
+    the inputs whose running std (``params.std``, the normaliser's state) is at most
+    ``obs_min_std`` (0: none): in training they were constant, so normalised to 0 there. The
+    other arguments are ``make_ppo_networks``'s (their defaults too), named here so that
+    brax's checkpoint records them."""
+    if obs_clip > 0 or obs_min_std > 0:
         inner = preprocess_observations_fn
 
         def preprocess_observations_fn(obs, params):
-            return jnp.clip(inner(obs, params), -obs_clip, obs_clip)
+            x = inner(obs, params)
+            if obs_clip > 0:
+                x = jnp.clip(x, -obs_clip, obs_clip)
+            if obs_min_std > 0:
+                x = jnp.where(params.std > obs_min_std, x, 0.0)
+            return x
 
     return ppo_networks.make_ppo_networks(
         observation_size, action_size, preprocess_observations_fn=preprocess_observations_fn,
@@ -224,7 +240,7 @@ def latest_checkpoint(run_dir: Path) -> Path:
     return steps[-1].absolute()
 
 
-def load_policy(run_dir: Path, deterministic: bool = True, obs_clip=None):
+def load_policy(run_dir: Path, deterministic: bool = True, obs_clip=None, obs_min_std=None):
     """(MousePPOConfig, policy) of the run in ``run_dir``, from its latest checkpoint;
     ``policy(obs [N, D], key) -> (actions [N, 3], extras)`` (deterministic: the squashed
     mean, as brax's ``deterministic_eval``).
@@ -234,11 +250,13 @@ def load_policy(run_dir: Path, deterministic: bool = True, obs_clip=None):
     ``make_inference_fn``. (brax 0.14.2's own ``load_policy`` cannot read the
     ``ppo_network_config.json`` it writes for ``make_ppo_networks``: it looks up the
     ``mean_kernel_init_fn`` it saved as null among its initialisers, a KeyError.)
-    ``obs_clip`` (a float) plays the run with that clip instead of the one it trained with
-    (the returned config says which was used)."""
+    ``obs_clip`` and ``obs_min_std`` (floats) play the run with that clip or floor instead
+    of the ones it trained with (the returned config says which were used)."""
     cfg = MousePPOConfig.from_json((Path(run_dir) / "config.json").read_text())
     if obs_clip is not None:
         cfg = dataclasses.replace(cfg, obs_clip=float(obs_clip))
+    if obs_min_std is not None:
+        cfg = dataclasses.replace(cfg, obs_min_std=float(obs_min_std))
     params = ppo_checkpoint.load(latest_checkpoint(run_dir))
     env = make_eval_env(cfg, "test")
     normalize = running_statistics.normalize if cfg.normalize_observations else (

@@ -106,10 +106,14 @@ def main(argv=None):
     ap.add_argument("--obs-clip", type=float, default=None,
                     help="with --run of a mouse run: clip its normalised inputs to +-X "
                          "instead of what it trained with")
+    ap.add_argument("--obs-min-std", type=float, default=None,
+                    help="with --run of a mouse run: feed as 0 the inputs whose training std "
+                         "is at most X (they never varied there) instead of its own setting")
     args = ap.parse_args(argv)
     runs.check_writable(ap, *([args.out] if args.out else args.run or []))
-    if args.obs_clip is not None and args.obs_clip < 0:
-        ap.error("--obs-clip must be >= 0")
+    for name in ("obs_clip", "obs_min_std"):
+        if getattr(args, name) is not None and getattr(args, name) < 0:
+            ap.error(f"--{name.replace('_', '-')} must be >= 0")
     if (args.run is None) == (args.model is None):
         ap.error("give exactly one of --run DIR or --model {random,eig,random_mouse}")
     if args.run is not None:
@@ -122,11 +126,13 @@ def main(argv=None):
         for d in args.run:
             try:
                 if mouse_ppo.is_mouse_run(d):
-                    cfg, brax_policy = mouse_ppo.load_policy(d, obs_clip=args.obs_clip)
+                    cfg, brax_policy = mouse_ppo.load_policy(d, obs_clip=args.obs_clip,
+                                                             obs_min_std=args.obs_min_std)
                     jobs.append((cfg, mouse_evaluation.brax_policy(brax_policy),
                                  d if args.out is None else args.out, "mouse_ppo"))
-                    if args.obs_clip is not None:
-                        print(json.dumps(dict(run=str(d), obs_clip=cfg.obs_clip)))
+                    if args.obs_clip is not None or args.obs_min_std is not None:
+                        print(json.dumps(dict(run=str(d), obs_clip=cfg.obs_clip,
+                                              obs_min_std=cfg.obs_min_std)))
                     continue
                 cfg, policy = load_policy(d)
             except (FileNotFoundError, ValueError) as e:
