@@ -1,6 +1,7 @@
 """Shared fixtures."""
 
 import os
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -8,6 +9,28 @@ import pytest
 import physim._brax  # noqa: F401  (brax, with mujoco's import-time print silenced)
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _share_compiled_programs() -> None:
+    """One persistent JAX compilation cache for the whole test session: both xdist workers
+    and every CLI child process (they inherit the environment) load a program another one
+    already compiled instead of compiling it again (most of the suite's time is XLA
+    compiling the physics; a cached program is the same executable, so results are
+    unchanged). A fresh folder per session, unless JAX_COMPILATION_CACHE_DIR is set."""
+    if "JAX_COMPILATION_CACHE_DIR" in os.environ:
+        return
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID") or f"pid{os.getpid()}"
+    folder = Path(tempfile.gettempdir()) / f"physim-test-jax-cache-{run}"
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = str(folder)
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                      float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
+
+
+_share_compiled_programs()
 
 
 @pytest.fixture(scope="session")

@@ -105,6 +105,7 @@ print(json.dumps([[e, s, training_layout(e, s).axis, training_layout(e, s).n_dev
                    (2, 3): ("envs", 2), (2, 2): ("seeds", 2), (3, 4): ("seeds", 2)}
 
 
+@pytest.mark.slow  # about 3 min of compiling, 3 children; test_parallel covers 2 devices quickly
 def test_cli_two_devices_shard_envs_and_match_one_device(tmp_path):
     """The CLI on two devices splits the E axis (the carry's env leaves live half on each
     device), resumes from a sharded checkpoint, and writes the one-device run's metrics."""
