@@ -215,7 +215,7 @@ def test_networks_clip_normalised_inputs():
     obs = jnp.array([[0.1, -0.2, 0.0, 0.3, 0.5, -0.4]])
     out = {}
     for clip in (5.0, 0.0):
-        net = network_factory(MousePPOConfig(obs_clip=clip))(
+        net = network_factory(MousePPOConfig(obs_clip=clip, obs_min_std=0.0))(
             6, 3, preprocess_observations_fn=running_statistics.normalize)
         params = net.policy_network.init(key)
         f = lambda o: net.policy_network.apply(norm, params, o)  # noqa: E731
@@ -226,6 +226,35 @@ def test_networks_clip_normalised_inputs():
     assert float(jnp.max(jnp.abs(clipped[1] - clipped[0]))) < 10.0
     assert float(jnp.max(jnp.abs(raw[1] - raw[0]))) > 100.0  # what the clip prevents
     assert MousePPOConfig.from_json('{"task": "mass"}').obs_clip == 0.0  # older runs: unclipped
+
+
+def test_networks_feed_unvaried_inputs_as_zero():
+    """An input whose running std is at most obs_min_std (it never varied in training, where
+    it normalised to 0) is fed as 0 whatever its value; the others pass as normalised."""
+    from brax.training.acme import running_statistics
+
+    from agents.mouse_ppo import network_factory
+
+    norm = running_statistics.init_state(jax.ShapeDtypeStruct((6,), jnp.float32))
+    norm = norm.replace(mean=norm.mean.at[2].set(0.25), std=norm.std.at[2].set(1e-6))
+    obs = jnp.array([[0.1, -0.2, 0.7, 0.3, 0.5, -0.4]])
+    outs = {}
+    for min_std in (1e-4, 0.0):
+        net = network_factory(MousePPOConfig(obs_clip=0.0, obs_min_std=min_std))(
+            6, 3, preprocess_observations_fn=running_statistics.normalize)
+        params = net.policy_network.init(jax.random.PRNGKey(0))
+        outs[min_std] = [net.policy_network.apply(norm, params, o)
+                         for o in (obs, obs.at[0, 2].set(0.25), obs.at[0, 2].set(-3.0))]
+    # with the floor the input's value does not matter: the same output as at its training value
+    for o in outs[1e-4][1:]:
+        np.testing.assert_array_equal(np.asarray(o), np.asarray(outs[1e-4][1]))
+    np.testing.assert_array_equal(np.asarray(outs[1e-4][1]), np.asarray(outs[0.0][1]))
+    # without it, 0.45 / 1e-6 reaches the network
+    assert float(jnp.max(jnp.abs(outs[0.0][0] - outs[0.0][1]))) > 100.0
+    assert MousePPOConfig.from_json('{"task": "mass"}').obs_min_std == 0.0  # older runs
+    assert MousePPOConfig().obs_min_std == 1e-4
+    with pytest.raises(ValueError, match="obs_min_std"):
+        MousePPOConfig(obs_min_std=-1.0)
 
 
 def _tiny(tmp_path, task="mass"):
