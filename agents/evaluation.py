@@ -61,13 +61,20 @@ def play(env, policy: Policy, key: jax.Array, conditions) -> dict:
     its nearest other puck in the true world at the start and at the end of each action (NaN
     when the action controls no puck; the paper's "distance to the closest object").
     """
+    conditions = check_conditions(env, conditions)
+    out = _play_fn(env, policy.act)(policy.params, key, jnp.asarray(conditions, jnp.int32))
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def check_conditions(env, conditions) -> np.ndarray:
+    """``conditions`` as a numpy int array [N] of ``env``'s condition indices (ValueError if
+    it is not 1-D integers in 0..n_conditions - 1), checked before anything is jitted."""
     conditions = np.asarray(conditions)
     if conditions.ndim != 1 or not np.issubdtype(conditions.dtype, np.integer):
         raise ValueError("conditions must be a 1-D integer array")
     if conditions.size and (conditions.min() < 0 or conditions.max() >= env.n_conditions):
         raise ValueError(f"conditions must lie in 0..{env.n_conditions - 1}")
-    out = _play_fn(env, policy.act)(policy.params, key, jnp.asarray(conditions, jnp.int32))
-    return {k: np.asarray(v) for k, v in out.items()}
+    return conditions
 
 
 @functools.lru_cache(maxsize=32)

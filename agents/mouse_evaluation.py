@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from agents.evaluation import check_conditions
 from physim.mouse import ACTION_SIZE, MAX_WINDOWS, WINDOW_FRAMES, clean_action
 
 
@@ -57,11 +58,7 @@ def play(env, policy: MousePolicy, key: jax.Array, conditions) -> dict:
     zero after the end), done_step int32 [N] (windows played), done_frame int32 [N] (10 x
     done_step: interaction frames until 95% of the target entropy, or 960), solved bool [N].
     """
-    conditions = np.asarray(conditions)
-    if conditions.ndim != 1 or not np.issubdtype(conditions.dtype, np.integer):
-        raise ValueError("conditions must be a 1-D integer array")
-    if conditions.size and (conditions.min() < 0 or conditions.max() >= env.n_conditions):
-        raise ValueError(f"conditions must lie in 0..{env.n_conditions - 1}")
+    conditions = check_conditions(env, conditions)
     out = _play_fn(env, policy.act)(policy.params, key, jnp.asarray(conditions, jnp.int32))
     return {k: np.asarray(v) for k, v in out.items()}
 

@@ -132,14 +132,15 @@ class Game:
         return self.pos.shape[1]
 
 
-@functools.lru_cache(maxsize=8)
-def _programs(env, act):
-    """(reset, step), jitted once per (environment, action function)."""
+def _belief_and_reset(env):
+    """(belief, reset) for a game's frames: ``belief(state)`` -> the marginals, entropies and
+    bits drawn (traceable); ``reset(condition)`` -> (state, belief), jitted. Shared by the
+    discrete and the mouse programs (both environments keep the observer's state in
+    ``state.info["belief"]``)."""
     import jax
     import jax.numpy as jnp
 
     from physim import observer as O
-    from physim.actions import decode_action
 
     m, f = env.space.n_masses, env.space.n_forces
 
@@ -153,6 +154,19 @@ def _programs(env, act):
     def reset(condition):
         state = env.reset_to(condition)
         return state, belief(state)
+
+    return belief, reset
+
+
+@functools.lru_cache(maxsize=8)
+def _programs(env, act):
+    """(reset, step), jitted once per (environment, action function)."""
+    import jax
+    import jax.numpy as jnp
+
+    from physim.actions import decode_action
+
+    belief, reset = _belief_and_reset(env)
 
     @jax.jit
     def step(params, key, state):
@@ -213,21 +227,9 @@ def _mouse_programs(env, act):
     import jax
     import jax.numpy as jnp
 
-    from physim import observer as O
     from physim.mouse import MAX_CURSOR_SPEED, clean_action, window_path
 
-    m, f = env.space.n_masses, env.space.n_forces
-
-    def belief(state):
-        s = O.posterior_summary(state.info["belief"], m, f)
-        return dict(mass=jnp.exp(s["log_mass_marginal"]), force=jnp.exp(s["log_force_marginal"]),
-                    mass_h=s["mass_entropy"], force_h=s["force_entropy"],
-                    bits=state.info["cum_reward"])
-
-    @jax.jit
-    def reset(condition):
-        state = env.reset_to(condition)
-        return state, belief(state)
+    belief, reset = _belief_and_reset(env)
 
     @jax.jit
     def step(params, key, state):
