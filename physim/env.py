@@ -56,7 +56,7 @@ import numpy as np
 from brax.envs.base import Env, State
 from flax import struct
 
-from physim import belief_obs
+from physim import belief_obs, expected_gain
 from physim import observer as O
 from physim.actions import N_ACTIONS, decode_action, validate_action
 from physim.conditions import SPLITS, ConditionSet, draw_reference, make_condition_set
@@ -360,6 +360,32 @@ class PhysimEnv(Env):
         belief, world, info = O.observe_action(self._cfg_world, self._cfg_obs, self._arrays,
                                                ep.belief, ep.world, ep.true_masses,
                                                ep.true_forces, obj, path)
+        return self._advance(state, path, belief, world, info)
+
+    def step_expected(self, state: State, action, key: jax.Array, n_truths: int = 8):
+        """``step`` that also estimates the action's expected reward under the belief before
+        it (:mod:`physim.expected_gain`, K = ``n_truths`` truths drawn with ``key``), from the
+        observer's own simulations of the action.
+
+        Returns (State, expected target reward float32 [], expected mismatched reward
+        float32 [], bits). The State is ``step``'s: the same observation, realized reward,
+        belief and ``done`` (float rounding aside with ``prune=False``: this always runs the
+        observer's pruned block loop), and the same ``info`` keys, so it can replace ``step``
+        in a loop that carries the State (the estimates are not put into ``info``, whose keys
+        must not change between ``reset`` and ``step``)."""
+        a = self._action_index(action)
+        ep: EpisodeState = state.pipeline_state
+        obj, path = decode_action(a, ep.cursor, self._cfg_obs.n_frames)
+        belief, world, info = expected_gain.observe_action_expected(
+            self._cfg_world, self._cfg_obs, self._arrays, ep.belief, ep.world, ep.true_masses,
+            ep.true_forces, obj, path, key, n_truths)
+        out = self._advance(state, path, belief, world, info)
+        return (out, info[f"expected_reward_{self._target}"].astype(jnp.float32),
+                info[f"expected_reward_{self._other}"].astype(jnp.float32))
+
+    def _advance(self, state: State, path, belief, world, info) -> State:
+        """The new State after an observed action (``step``'s bookkeeping)."""
+        ep: EpisodeState = state.pipeline_state
         reward, mismatched = O.target_rewards(info, self._target)
         reward = reward.astype(jnp.float32)
         mismatched = mismatched.astype(jnp.float32)

@@ -429,13 +429,17 @@ def _alive(log_prior):
 
 
 def _pruned_flat(cfg: WorldConfig, cfg_obs: ObserverConfig, world: PuckState, true_masses,
-                 true_forces, obj, path, hyp_masses, hyp_forces, log_prior):
+                 true_forces, obj, path, hyp_masses, hyp_forces, log_prior,
+                 features: bool = False):
     """Flat episodes as in :func:`_simulate_flat`, plus log_prior [E, H] (normalised or not).
 
     Returns (final world [E] with impulses, observation [E, T, 4, 4], log-likelihood [E, H],
     alive bool [E, H]). Alive hypotheses get exactly the log-likelihood of the full
     computation (same physics per world, same features, same order of the sums); the others
-    (pruned) get the smallest log-likelihood of their episode's alive ones.
+    (pruned) get the smallest log-likelihood of their episode's alive ones. With ``features``
+    also (speed, direction) float32 [E, W, H, R, 4] x 2: each alive hypothesis' simulated
+    speeds and directions per window and frame (zeros for pruned hypotheses and for frames
+    past T); the rest of the computation is unchanged.
 
     Layout: the E observed worlds run first, alone (W windows; the state at each window's
     start is kept). Then every (episode, window, alive hypothesis) is one world of R frames
@@ -477,7 +481,7 @@ def _pruned_flat(cfg: WorldConfig, cfg_obs: ObserverConfig, world: PuckState, tr
     cfg_blk = dataclasses.replace(cfg, block_size=blk)
 
     def body(carry):
-        k, sq_speed, sq_angle = carry
+        k, sq_speed, sq_angle = carry[:3]
         idx = jax.lax.dynamic_slice(order, (k * blk,), (blk,))
         i = jnp.minimum(idx, n - 1)  # padding reads a real row; its results are dropped
         ei, wi, hi = i // (n_windows * h), (i // h) % n_windows, i % h
@@ -492,42 +496,54 @@ def _pruned_flat(cfg: WorldConfig, cfg_obs: ObserverConfig, world: PuckState, tr
         # frames summed one after another, as _window_errors does (adding zeros is exact)
         ss = functools.reduce(jnp.add, [d_speed[r] for r in range(window)])
         sa = functools.reduce(jnp.add, [d_angle[r] for r in range(window)])
-        return (k + 1, sq_speed.at[idx].set(ss, mode="drop"),
-                sq_angle.at[idx].set(sa, mode="drop"))
+        out = (k + 1, sq_speed.at[idx].set(ss, mode="drop"),
+               sq_angle.at[idx].set(sa, mode="drop"))
+        if features:
+            put = lambda buf, x: buf.at[idx].set(  # noqa: E731
+                jnp.swapaxes(jnp.where(counted, x, 0.0), 0, 1), mode="drop")
+            out += (put(carry[3], m), put(carry[4], phi))
+        return out
 
     zeros = jnp.zeros((n, N_PUCKS), jnp.float32)
-    _, sq_speed, sq_angle = jax.lax.while_loop(lambda c: c[0] * blk < count, body,
-                                               (jnp.int32(0), zeros, zeros))
+    init = (jnp.int32(0), zeros, zeros)
+    if features:
+        init += (jnp.zeros((n, window, N_PUCKS), jnp.float32),) * 2
+    res = jax.lax.while_loop(lambda c: c[0] * blk < count, body, init)
+    sq_speed, sq_angle = res[1], res[2]
     shape = (e, n_windows, h, N_PUCKS)
     log_lik = pool_log_likelihood(cfg_obs, sq_speed.reshape(shape), sq_angle.reshape(shape))
     floor = jnp.min(jnp.where(alive, log_lik, jnp.inf), axis=-1, keepdims=True)
-    return final, observation, jnp.where(alive, log_lik, floor), alive
+    out = (final, observation, jnp.where(alive, log_lik, floor), alive)
+    if features:
+        fshape = (e, n_windows, h, window, N_PUCKS)
+        out += (res[3].reshape(fshape), res[4].reshape(fshape))
+    return out
 
 
 _PRUNED_TRAILING = _IN_TRAILING + (1,)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1))
-def _pruned_any(cfg: WorldConfig, cfg_obs: ObserverConfig, world, true_masses, true_forces,
-                obj, path, hyp_masses, hyp_forces, log_prior):
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def _pruned_any(cfg: WorldConfig, cfg_obs: ObserverConfig, features: bool, world, true_masses,
+                true_forces, obj, path, hyp_masses, hyp_forces, log_prior):
     """_pruned_flat for any leading episode axes (numpy broadcasting between arguments)."""
     args = (world, true_masses, true_forces, obj, path, hyp_masses, hyp_forces, log_prior)
     batch, flat = flatten_batch(args, jax.tree_util.tree_leaves(_PRUNED_TRAILING))
-    out = _pruned_flat(cfg, cfg_obs, *flat)
+    out = _pruned_flat(cfg, cfg_obs, *flat, features=features)
     return jax.tree_util.tree_map(lambda a: a.reshape(batch + a.shape[1:]), out)
 
 
 @functools.lru_cache(maxsize=None)
-def _pruned_fn(cfg: WorldConfig, cfg_obs: ObserverConfig):
+def _pruned_fn(cfg: WorldConfig, cfg_obs: ObserverConfig, features: bool = False):
     """_pruned_any with the vmap rule of :func:`_simulate_fn` (a vmapped call is the same call
     with one more episode axis, so the alive count and the block loop span all episodes)."""
-    return self_batching(functools.partial(_pruned_any, cfg, cfg_obs),
+    return self_batching(functools.partial(_pruned_any, cfg, cfg_obs, features),
                          jax.tree_util.tree_leaves(_PRUNED_TRAILING))
 
 
 def simulate_log_likelihood(cfg_world: WorldConfig, cfg_obs: ObserverConfig,
                             world_state: PuckState, true_masses, true_forces, obj, path,
-                            hyp_masses, hyp_forces, log_prior):
+                            hyp_masses, hyp_forces, log_prior, features: bool = False):
     """The physics and log-likelihoods of one action (traceable), pruned if ``cfg_obs.prune``.
 
     Arguments as :func:`simulate_windows`, plus log_prior [..., H], the log posterior before
@@ -540,8 +556,20 @@ def simulate_log_likelihood(cfg_world: WorldConfig, cfg_obs: ObserverConfig,
     simulated ones of their episode, which keeps them at or below where they were, both
     relative to the most probable hypothesis and, after renormalisation, in absolute terms
     (see "Pruning" in the module docstring).
+
+    ``features=True`` (static) also returns, after those three, what the hypotheses' worlds
+    did: alive bool [..., H] (the simulated ones) and their speeds and directions, float32
+    [..., W, H, R, 4] each (R = window frames; zeros where not simulated or past T), for
+    :mod:`physim.expected_gain`. It always runs the pruned block loop; with ``prune=False``
+    every hypothesis counts as alive there (log-likelihoods equal the full path's up to float
+    rounding).
     """
-    if not cfg_obs.prune or jnp.shape(hyp_masses)[-2] == 0:
+    if features:
+        if jnp.shape(hyp_masses)[-2] == 0:
+            raise ValueError("features=True needs at least one hypothesis")
+        if not cfg_obs.prune:
+            log_prior = jnp.zeros(jnp.shape(log_prior), jnp.float32)
+    elif not cfg_obs.prune or jnp.shape(hyp_masses)[-2] == 0:
         final, observation, sq_speed, sq_angle = simulate_windows(
             cfg_world, cfg_obs, world_state, true_masses, true_forces, obj, path, hyp_masses,
             hyp_forces)
@@ -550,6 +578,8 @@ def simulate_log_likelihood(cfg_world: WorldConfig, cfg_obs: ObserverConfig,
             jnp.asarray(true_forces, jnp.float32), jnp.asarray(obj, jnp.int32),
             jnp.asarray(path, jnp.float32), jnp.asarray(hyp_masses, jnp.float32),
             jnp.asarray(hyp_forces, jnp.float32), jnp.asarray(log_prior, jnp.float32))
+    if features:
+        return _pruned_fn(cfg_world, cfg_obs, True)(*args)
     final, observation, log_lik, _ = _pruned_fn(cfg_world, cfg_obs)(*args)
     return final, observation, log_lik
 
