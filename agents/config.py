@@ -44,6 +44,7 @@ from agents.networks import BELIEF_HEADS, MODELS
 from physim.observer import TARGETS
 
 PRESETS = ("paper", "fast", "belief")
+REWARD_TARGETS = ("realized", "expected")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,6 +67,12 @@ class TrainConfig:
     belief_layers: int = 2
     belief_frames: bool = False
     belief_head: str = "actions"  # agents.networks.BELIEF_HEADS
+    # what the learner regresses on: "realized" (the environment's reward) or "expected"
+    # (the taken action's expected reward under the belief before it, from K =
+    # expected_truths truths drawn from that belief: physim.expected_gain); the episode's
+    # stopping rule and its records use the realized reward either way
+    reward_target: str = "realized"
+    expected_truths: int = 8
     # exploration and target network, in completed episodes
     eps_start: float = 0.5
     eps_decay: float = 0.95
@@ -93,13 +100,16 @@ class TrainConfig:
             raise ValueError(f"unknown preset {self.preset!r}: expected one of {PRESETS}")
         for name in ("episodes", "n_envs", "batch_size", "updates_per_step", "eps_every",
                      "target_every", "n_frames", "resync_frames", "chunk_episodes",
-                     "rqn_hidden", "belief_width", "belief_layers"):
+                     "rqn_hidden", "belief_width", "belief_layers", "expected_truths"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"TrainConfig.{name} must be an int >= 1, got {v!r}")
         if self.belief_head not in BELIEF_HEADS:
             raise ValueError(f"unknown belief_head {self.belief_head!r}: expected one of "
                              f"{BELIEF_HEADS}")
+        if self.reward_target not in REWARD_TARGETS:
+            raise ValueError(f"unknown reward_target {self.reward_target!r}: expected one of "
+                             f"{REWARD_TARGETS}")
         if self.replay_capacity < 0:
             raise ValueError("TrainConfig.replay_capacity must be >= 0")
         if self.replay_capacity == 0 and self.batch_size != self.n_envs:

@@ -5,7 +5,10 @@ count of completed episodes reaches a target (``chunk_episodes`` more than at it
 Each step, for all E episodes at once (the environment is vmapped):
 
 1. epsilon-greedy actions from the online Q-network (epsilon from completed episodes);
-2. ``env.step``; the transitions (obs, action, reward, next obs, done);
+2. ``env.step``; the transitions (obs, action, reward, next obs, done). With
+   ``reward_target="expected"`` it is ``env.step_expected`` and the transition's reward is
+   the action's expected reward under the belief before it (:mod:`physim.expected_gain`);
+   the episode itself (its stopping rule, its records) still runs on the realized reward;
 3. learning: without replay one Adam step on the step's E transitions (``paper``: E = 1, one
    online transition per update); with replay, add them and take ``updates_per_step`` Adam
    steps on uniform minibatches once the buffer holds one batch;
@@ -135,13 +138,22 @@ def _select(mask, new, old):
 def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
              layout: Layout = Layout()) -> tuple[Carry, Records]:
     """One environment step of all E episodes, with learning and bookkeeping."""
-    key, k_act, k_learn, k_reset = jax.random.split(carry.key, 4)
+    if cfg.reward_target == "expected":
+        key, k_act, k_learn, k_reset, k_truth = jax.random.split(carry.key, 5)
+    else:  # the same four keys as before the option existed: runs stay bit for bit
+        key, k_act, k_learn, k_reset = jax.random.split(carry.key, 4)
     state = carry.env
     obs = state.obs                                                  # [E, D]
     eps = exploration.epsilon(cfg, carry.n_completed)
     action = exploration.epsilon_greedy(k_act, dqn.q_values(carry.ts, obs), eps)  # [E]
-    nxt = layout.map_envs(env.step)(state, action)
-    trans = rb.Transitions(obs=obs, action=action, reward=nxt.reward, next_obs=nxt.obs,
+    if cfg.reward_target == "expected":
+        step = functools.partial(env.step_expected, n_truths=cfg.expected_truths)
+        nxt, learn_reward, _ = layout.map_envs(step)(state, action,
+                                                     jax.random.split(k_truth, cfg.n_envs))
+    else:
+        nxt = layout.map_envs(env.step)(state, action)
+        learn_reward = nxt.reward
+    trans = rb.Transitions(obs=obs, action=action, reward=learn_reward, next_obs=nxt.obs,
                            done=nxt.done)
     ts, buf, loss, updated = _learn(cfg, carry.ts, carry.replay, trans, k_learn, layout)
     loss_sum = carry.loss_sum + jnp.where(updated, loss, 0.0)
