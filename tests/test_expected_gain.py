@@ -92,6 +92,7 @@ def test_every_hypothesis_as_truth_gives_the_exact_expected_gain(env, scored):
     assert np.max(np.abs(expected)) > 1e-2  # some action is informative: not vacuous
 
 
+@pytest.mark.slow  # 95 s, two physics compiles; the option is off by default
 def test_step_expected_keeps_the_step_and_estimates_a_gain(env):
     state = env.step(env.reset_to(1), 7)
     plain = env.step(state, ACTIONS[2])
@@ -127,10 +128,11 @@ def test_sample_truths_follow_the_belief():
     assert np.all(t[1] == 3)
 
 
-def test_bad_truth_counts_are_refused(env):
-    state = env.reset_to(0)
-    with pytest.raises(ValueError, match="n_truths"):
-        env.step_expected(state, 3, jax.random.PRNGKey(0), 0)
+def test_bad_truth_counts_are_refused():
+    for bad in (0, -2, 1.5, True):
+        with pytest.raises(ValueError, match="n_truths"):  # before anything is traced
+            G.observe_action_expected(None, None, None, None, None, None, None, 0, None,
+                                      jax.random.PRNGKey(0), bad)
 
 
 @pytest.mark.slow  # 120 s, the compile of a training chunk with the features program
