@@ -106,12 +106,6 @@ def read_jsonl(path: Path) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
-def truncate_jsonl(path: Path, n: int) -> None:
-    """Keep the first ``n`` lines (atomically)."""
-    rows = read_jsonl(path)[:n]
-    atomic_write_text(path, jsonl_text(rows))
-
-
 def checkpoint_manager(run_dir: Path) -> ocp.CheckpointManager:
     return ocp.CheckpointManager(
         Path(run_dir).absolute() / "checkpoint",

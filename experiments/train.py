@@ -9,7 +9,9 @@ target_bits, mismatched_bits, steps, loss, epsilon, condition, seed) and ``DIR/c
 (orbax, after every chunk of ``chunk_episodes``). ``--seeds K`` trains seeds S..S+K-1 in one
 compiled program (vmapped) and writes one run directory per seed, ``DIR/seed_<s>``.
 ``--resume`` continues each run from its last checkpoint (``--episodes`` may extend it) and
-ends with the same metrics as an uninterrupted run. Without ``--resume`` an existing run in
+ends with the same metrics as an uninterrupted run (the parallel episodes that finished past
+``--episodes`` in the last chunk wait in ``DIR/metrics_pending.jsonl`` for a resume that
+extends the run). Without ``--resume`` an existing run in
 DIR is an error (nothing is overwritten). Usage errors exit with code 2 and one line.
 
 Devices: the run uses all devices JAX sees, data-parallel (``agents.sharding``): the
@@ -63,21 +65,47 @@ def _stack(trees):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
 
 
-def _records(rec, k: Optional[int], first_episode: int, episodes: int, seed: int) -> list[dict]:
-    """A chunk's records of seed k (None: unvmapped) as metrics rows, cut at ``episodes``."""
+PENDING = "metrics_pending.jsonl"
+"""Beside ``metrics.jsonl``: the episodes that finished past ``--episodes`` in the last chunk
+(the parallel episodes still running when the count was reached). They are in the checkpoint's
+count but not in ``metrics.jsonl``; a ``--resume`` to a larger ``--episodes`` moves them there,
+so that its log equals an uninterrupted run's."""
+
+
+def _records(rec, k: Optional[int], first_episode: int, episodes: int,
+             seed: int) -> tuple[list[dict], list[dict]]:
+    """A chunk's records of seed k (None: unvmapped) as metrics rows: (those before
+    ``episodes``, those past it)."""
     get = (lambda a: np.asarray(a)) if k is None else (lambda a: np.asarray(a)[k])
     n = int(get(rec.n))
-    rows = []
-    for i in range(n):
-        ep = first_episode + i
-        if ep >= episodes:
-            break
-        rows.append(dict(episode=ep, target_bits=float(get(rec.target_bits)[i]),
-                         mismatched_bits=float(get(rec.mismatched_bits)[i]),
-                         steps=int(get(rec.steps)[i]), loss=float(get(rec.loss)[i]),
-                         epsilon=float(get(rec.epsilon)[i]),
-                         condition=int(get(rec.condition)[i]), seed=seed))
-    return rows
+    rows = [dict(episode=first_episode + i, target_bits=float(get(rec.target_bits)[i]),
+                 mismatched_bits=float(get(rec.mismatched_bits)[i]),
+                 steps=int(get(rec.steps)[i]), loss=float(get(rec.loss)[i]),
+                 epsilon=float(get(rec.epsilon)[i]), condition=int(get(rec.condition)[i]),
+                 seed=seed) for i in range(n)]
+    cut = max(0, min(n, episodes - first_episode))
+    return rows[:cut], rows[cut:]
+
+
+def _sync_metrics(run_dir: Path, n_completed: int, episodes: int) -> None:
+    """Make ``metrics.jsonl`` hold exactly the first min(n_completed, episodes) episodes of the
+    checkpoint: cut what a crash left past it, and take the missing ones from PENDING (the
+    overshoot of a run that stopped at a smaller ``--episodes``)."""
+    n = min(n_completed, episodes)
+    rows = runs.read_jsonl(run_dir / "metrics.jsonl")[:n]
+    pending = runs.read_jsonl(run_dir / PENDING)
+    while len(rows) < n and pending and pending[0].get("episode") == len(rows):
+        rows.append(pending.pop(0))
+    runs.atomic_write_text(run_dir / "metrics.jsonl", runs.jsonl_text(rows))
+    _write_pending(run_dir, [r for r in pending if r.get("episode", -1) >= len(rows)])
+
+
+def _write_pending(run_dir: Path, rows: list[dict]) -> None:
+    path = run_dir / PENDING
+    if rows:
+        runs.atomic_write_text(path, runs.jsonl_text(rows))
+    elif path.exists():
+        path.unlink()
 
 
 def train(cfg: TrainConfig, dirs: list[Path], resume: bool = False, progress: bool = True,
@@ -109,8 +137,7 @@ def train(cfg: TrainConfig, dirs: list[Path], resume: bool = False, progress: bo
         carry = training.init_carry(c, env, jax.random.PRNGKey(c.seed)) if restored is None \
             else restored
         if writer:
-            runs.truncate_jsonl(d / "metrics.jsonl",
-                                min(int(sharding.fetch(carry.n_completed)), cfg.episodes))
+            _sync_metrics(d, int(sharding.fetch(carry.n_completed)), cfg.episodes)
         carries.append(carry)
     carry = _stack(carries) if vmapped else carries[0]
     carry = sharding.put(carry, layout.carry_shardings(carry))
@@ -130,9 +157,11 @@ def train(cfg: TrainConfig, dirs: list[Path], resume: bool = False, progress: bo
         after = done()
         tail = []
         for k, (c, d) in enumerate(zip(cfgs, dirs)):
-            rows = _records(rec, k if vmapped else None, int(before[k]), cfg.episodes, c.seed)
+            rows, beyond = _records(rec, k if vmapped else None, int(before[k]), cfg.episodes,
+                                    c.seed)
             if writer:
                 runs.append_jsonl(d / "metrics.jsonl", rows)
+                _write_pending(d, beyond)
             tail += rows
         for k, (d, m) in enumerate(zip(dirs, mngrs)):
             one = jax.tree.map(lambda a: a[k], carry) if vmapped else carry
