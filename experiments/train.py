@@ -185,7 +185,8 @@ def parse_args(argv=None):
                     help="default: 'belief' for --model belief, else 'paper'")
     ap.add_argument("--episodes", type=int, default=None,
                     help="training episodes (default: the preset's, 1000 for paper / fast)")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=None,
+                    help="the first seed (default 0; with --resume, the run's own)")
     ap.add_argument("--seeds", type=int, default=1, help="train seeds S..S+K-1 at once")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--resume", action="store_true", help="continue DIR's run(s)")
@@ -221,13 +222,17 @@ def parse_args(argv=None):
 
 
 def config_from_args(ap, args) -> tuple[TrainConfig, list[Path]]:
-    dirs = run_dirs(args.out, args.seed, args.seeds)
+    seed = 0 if args.seed is None else args.seed
+    dirs = run_dirs(args.out, seed, args.seeds)
     if args.resume:
         missing = [d for d in dirs if not (d / "config.json").exists()]
         if missing:
             ap.error(f"--resume: no run in {missing[0]} (config.json missing)")
         cfg = TrainConfig.from_json((dirs[0] / "config.json").read_text())
-        cfg = dataclasses.replace(cfg, seed=args.seed)
+        # the checkpoint's PRNG stream is the run's own seed's: another --seed cannot continue it
+        if args.seed is not None and args.seed != cfg.seed:
+            ap.error(f"--resume: {dirs[0]} was trained with seed {cfg.seed}, not {args.seed} "
+                     "(leave --seed out to continue it)")
         if args.episodes is not None:
             cfg = dataclasses.replace(cfg, episodes=args.episodes)
         return cfg, dirs
@@ -236,7 +241,7 @@ def config_from_args(ap, args) -> tuple[TrainConfig, list[Path]]:
         ap.error(f"{taken[0]} already holds a run: pass --resume or choose another --out")
     if args.preset is None:
         args.preset = default_preset(args.model)
-    overrides = dict(task=args.task, model=args.model, seed=args.seed,
+    overrides = dict(task=args.task, model=args.model, seed=seed,
                      episodes=default_episodes(args.preset) if args.episodes is None
                      else args.episodes)
     for name, value in (("n_envs", args.n_envs), ("hypotheses", args.hypotheses),

@@ -161,6 +161,21 @@ def test_existing_run_is_not_overwritten(run4):
     assert (run4 / "metrics.jsonl").read_bytes() == before
 
 
+def test_resume_keeps_the_runs_seed(run4, tmp_path):
+    """--resume without --seed continues the run's own seed; another seed is refused (the
+    checkpoint's PRNG stream is the run's seed's), and nothing is written."""
+    d = tmp_path / "copy"
+    shutil.copytree(run4, d)
+    before = (d / "metrics.jsonl").read_bytes()
+    with pytest.raises(SystemExit) as e:
+        train.main(["--resume", "--seed", "5", "--out", str(d), "--no-progress"])
+    assert e.value.code == 2
+    assert (d / "metrics.jsonl").read_bytes() == before
+    assert train.main(["--resume", "--out", str(d), "--no-progress"]) == 0
+    assert json.loads((d / "config.json").read_text())["seed"] == 3
+    assert (d / "metrics.jsonl").read_bytes() == before
+
+
 FIGURES = ("fig3a", "fig3b", "fig3c", "fig3d", "agents", "fig4a", "fig4b", "fig4c")
 
 
