@@ -241,6 +241,23 @@ def test_resume_equals_uninterrupted(tmp_path):
     assert len(games) == 20 and all(1 <= g["done_step"] <= 24 for g in games)
 
 
+def test_resume_to_more_episodes_keeps_the_overshoot(tmp_path):
+    """With parallel episodes the last chunk can finish more episodes than --episodes asked
+    for; they wait in metrics_pending.jsonl, and a resume to a larger --episodes logs them, so
+    the log equals an uninterrupted run's (before, those episodes were lost). With seed 5 the
+    two parallel episodes that end the run's 8th and 9th episodes end at the same step.
+    (In this file, so that it shares the compiled program of the test above.)"""
+    _train(tmp_path / "full", "--episodes", "10", "--seed", "5")
+    d = tmp_path / "short"
+    _train(d, "--episodes", "8", "--seed", "5")
+    assert len(read_jsonl(d / "metrics.jsonl")) == 8
+    assert [r["episode"] for r in read_jsonl(d / train.PENDING)] == [8]  # not vacuous
+    assert train.main(["--resume", "--episodes", "10", "--seed", "5", "--out", str(d),
+                       "--no-progress"]) == 0
+    assert (d / "metrics.jsonl").read_bytes() == (tmp_path / "full" / "metrics.jsonl").read_bytes()
+    assert not (d / train.PENDING).exists()
+
+
 @pytest.mark.slow
 def test_seeds_equal_single_seed_runs(tmp_path):
     """--seeds 2 (one vmapped program) gives each seed the run it has alone, to float

@@ -60,7 +60,8 @@ def _marginals(log_posterior):
     return np.exp(np.asarray(lm, np.float64)), np.exp(np.asarray(lf, np.float64))
 
 
-@pytest.mark.parametrize("resync_frames", [10, 15])  # 15: the last window is shorter
+# 15: the last window is shorter (two more programs to compile, about 90 s: marked slow)
+@pytest.mark.parametrize("resync_frames", [10, pytest.param(15, marks=pytest.mark.slow)])
 def test_pruned_equals_full(resync_frames):
     n_pruned = 0
     for cond, pruned, full in zip(CONDITIONS, _games(True, resync_frames),

@@ -86,22 +86,6 @@ def test_resume_equals_uninterrupted(run4, tmp_path):
     assert (d / "metrics.jsonl").read_bytes() == (run4 / "metrics.jsonl").read_bytes()
 
 
-def test_resume_to_more_episodes_keeps_the_overshoot(tmp_path):
-    """With parallel episodes the last chunk can finish more episodes than --episodes asked
-    for; they wait in metrics_pending.jsonl, and a resume to a larger --episodes logs them, so
-    the log equals an uninterrupted run's (before, those episodes were lost)."""
-    par = ["--n-envs", "4", "--seed", "1"]
-    _train(tmp_path / "full", "--episodes", "8", *par)
-    d = tmp_path / "short"
-    _train(d, "--episodes", "3", *par)
-    assert len(read_jsonl(d / "metrics.jsonl")) == 3
-    assert [r["episode"] for r in read_jsonl(d / train.PENDING)] == [3]  # not vacuous
-    assert train.main(["--resume", "--episodes", "8", "--seed", "1", "--out", str(d),
-                       "--no-progress"]) == 0
-    assert (d / "metrics.jsonl").read_bytes() == (tmp_path / "full" / "metrics.jsonl").read_bytes()
-    assert not (d / train.PENDING).exists()
-
-
 @pytest.mark.slow
 def test_seeds_train_in_one_program(run4, tmp_path):
     _train(tmp_path / "s", "--episodes", "5", "--seed", "2", "--seeds", "2")
