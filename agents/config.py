@@ -67,6 +67,9 @@ class TrainConfig:
     belief_layers: int = 2
     belief_frames: bool = False
     belief_head: str = "actions"  # agents.networks.BELIEF_HEADS
+    # the per-action advantage table A_joint (False: the "actions"/"near" head scores an
+    # action by its features alone; agents.networks.BeliefQNetwork)
+    belief_table: bool = True
     # what the learner regresses on: "realized" (the environment's reward) or "expected"
     # (the taken action's expected reward under the belief before it, from K =
     # expected_truths truths drawn from that belief: physim.expected_gain); the episode's
@@ -107,6 +110,9 @@ class TrainConfig:
         if self.belief_head not in BELIEF_HEADS:
             raise ValueError(f"unknown belief_head {self.belief_head!r}: expected one of "
                              f"{BELIEF_HEADS}")
+        if not self.belief_table and self.belief_head not in ("actions", "near"):
+            raise ValueError("belief_table=False needs belief_head 'actions' or 'near', got "
+                             f"{self.belief_head!r}")
         if self.reward_target not in REWARD_TARGETS:
             raise ValueError(f"unknown reward_target {self.reward_target!r}: expected one of "
                              f"{REWARD_TARGETS}")

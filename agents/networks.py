@@ -117,6 +117,12 @@ class BeliefQNetwork(nn.Module):
       close the drag brings the grabbed puck to each other puck, times what is unknown about
       that pair's force).
 
+    With ``table=False`` the per-action table A_joint is left out (the ``"actions"`` and
+    ``"near"`` heads only): Q = V(h) + MLP(W h + U phi(a)), so an action's score comes from
+    its features alone. A_joint has a row of weights per action, trained only on the few
+    transitions that took that action (about 8 per action in an 800-episode run), and the
+    greedy argmax over 645 such rows picks the ones whose noise came out high.
+
     The advantage is not centred (V and A share a constant), so that the Q of one action
     needs that action alone.
     """
@@ -128,12 +134,16 @@ class BeliefQNetwork(nn.Module):
     action_hidden: int = 64
     n_actions: int = N_ACTIONS
     q_init: float = 0.0
+    table: bool = True
 
     @nn.compact
     def __call__(self, obs, action=None):
         if self.head not in BELIEF_HEADS:
             raise ValueError(f"unknown belief head {self.head!r}: expected one of "
                              f"{BELIEF_HEADS}")
+        if not self.table and self.head not in ("actions", "near"):
+            raise ValueError(f"the belief head {self.head!r} needs its per-action table: "
+                             "table=False only with the 'actions' or 'near' head")
         if obs.shape[-1] <= self.frames_size:
             raise ValueError(f"the belief network needs frames + belief features (more than "
                              f"{self.frames_size} inputs), got {obs.shape[-1]}: use "
@@ -145,7 +155,10 @@ class BeliefQNetwork(nn.Module):
         for width in self.hidden:
             x = nn.relu(nn.Dense(width)(x))
         value = nn.Dense(1, bias_init=nn.initializers.constant(self.q_init))(x)   # [..., 1]
-        adv = nn.Dense(self.n_actions)(x)                                          # [..., A]
+        if self.table:
+            adv = nn.Dense(self.n_actions)(x)                                      # [..., A]
+        else:
+            adv = jnp.zeros(x.shape[:-1] + (self.n_actions,), x.dtype)
         if self.head == "factored":
             n_obj = N_PUCKS + 1
             a_obj = nn.Dense(n_obj)(x)                                 # [..., 5]
@@ -177,14 +190,16 @@ class BeliefQNetwork(nn.Module):
 def make_network(model: str, rqn_hidden: int = 16, n_frames: int = 40,
                  q_init: float = 0.0, obs_norm: bool = False,
                  belief_hidden: Sequence[int] = (256, 256),
-                 belief_frames: bool = False, belief_head: str = "actions") -> nn.Module:
+                 belief_frames: bool = False, belief_head: str = "actions",
+                 belief_table: bool = True) -> nn.Module:
     """The Q-network of a model name in :data:`MODELS` (ValueError otherwise). One instance
     per setting, so its ``apply`` keys compile caches."""
     if model not in MODELS:
         raise ValueError(f"unknown model {model!r}: expected one of {MODELS}")
     if model == "belief":
         return BeliefQNetwork(frames_size=n_frames * 16, hidden=tuple(belief_hidden),
-                              use_frames=belief_frames, head=belief_head, q_init=q_init)
+                              use_frames=belief_frames, head=belief_head, q_init=q_init,
+                              table=belief_table)
     if model == "rqn":
         return RQNetwork(hidden=rqn_hidden, n_frames=n_frames, q_init=q_init, obs_norm=obs_norm)
     return MLPQNetwork(q_init=q_init, obs_norm=obs_norm)

@@ -115,10 +115,12 @@ def test_factored_head_adds_object_and_path_terms():
     np.testing.assert_allclose(d[a % 5 != 2], 0.0, atol=1e-5)
 
 
-@pytest.mark.parametrize("head", ["plain", "factored", "actions", "near"])
-def test_q_of_the_taken_action_equals_its_entry(head):
+@pytest.mark.parametrize("head,table", [("plain", True), ("factored", True), ("actions", True),
+                                        ("near", True), ("near", False)])
+def test_q_of_the_taken_action_equals_its_entry(head, table):
     """net(obs, action) (what the loss uses) is net(obs)[action], for a batch."""
-    net = make_network("belief", n_frames=10, belief_hidden=(32,), belief_head=head)
+    net = make_network("belief", n_frames=10, belief_hidden=(32,), belief_head=head,
+                       belief_table=table)
     env = make_env(_tiny_cfg())
     obs = jax.vmap(env.reset_to)(jnp.arange(6)).obs
     params = net.init(jax.random.PRNGKey(0), obs[0])
@@ -276,3 +278,26 @@ def test_seeds_equal_single_seed_runs(tmp_path):
                 assert x["loss"] is None
             else:
                 assert x["loss"] == pytest.approx(y["loss"], rel=1e-4, abs=1e-7)
+
+
+def test_without_the_table_an_action_is_scored_by_its_features_alone():
+    """belief_table=False: no 645-wide layer; moving the cursor (which changes every
+    action's features) changes the scores, and the table needs a features head."""
+    net = make_network("belief", n_frames=10, belief_hidden=(32,), belief_head="near",
+                       belief_table=False)
+    env = make_env(_tiny_cfg())
+    obs = env.reset_to(jnp.asarray(0)).obs
+    params = net.init(jax.random.PRNGKey(0), obs)
+    widths = [leaf.shape[-1] for leaf in jax.tree_util.tree_leaves(params)]
+    assert 645 not in widths
+    with_table = make_network("belief", n_frames=10, belief_hidden=(32,), belief_head="near")
+    assert 645 in [leaf.shape[-1] for leaf in
+                   jax.tree_util.tree_leaves(with_table.init(jax.random.PRNGKey(0), obs))]
+    q = np.asarray(net.apply(params, obs))
+    assert q.shape == (645,) and np.std(q) > 0
+    with pytest.raises(ValueError, match="belief_table"):
+        make_config("belief", belief_head="factored", belief_table=False)
+    with pytest.raises(ValueError, match="per-action table"):
+        make_network("belief", n_frames=10, belief_head="plain", belief_table=False).init(
+            jax.random.PRNGKey(0), obs)
+
