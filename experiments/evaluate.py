@@ -46,6 +46,13 @@ EVAL_MODELS = ("random", "eig", "random_mouse")
 
 def load_policy(run_dir: Path):
     """(TrainConfig, greedy policy) of the run in ``run_dir`` (its latest checkpoint)."""
+    cfg, ts = load_train_state(run_dir)
+    return cfg, evaluation.greedy_policy(ts.apply_fn, ts.params)
+
+
+def load_train_state(run_dir: Path):
+    """(TrainConfig, the Q-network's train state) of the run in ``run_dir`` (its latest
+    checkpoint)."""
     cfg = TrainConfig.from_json((run_dir / "config.json").read_text())
     env = make_env(cfg, "train")
     template = training.carry_shapes(cfg, env)
@@ -54,8 +61,7 @@ def load_policy(run_dir: Path):
     mngr.close()
     if carry is None:
         raise FileNotFoundError(f"{run_dir}/checkpoint holds no checkpoint")
-    ts = carry.ts
-    return cfg, evaluation.greedy_policy(ts.apply_fn, ts.params)
+    return cfg, carry.ts
 
 
 def evaluate(cfg: TrainConfig, policy, split: str, seed: int) -> list[dict]:

@@ -301,3 +301,39 @@ def test_without_the_table_an_action_is_scored_by_its_features_alone():
         make_network("belief", n_frames=10, belief_head="plain", belief_table=False).init(
             jax.random.PRNGKey(0), obs)
 
+
+def test_first_action_usage_errors_exit_2_before_any_compile(tmp_path, capsys):
+    from experiments import first_action
+    with pytest.raises(SystemExit) as e:
+        first_action.main(["--run", str(tmp_path), "--actions", "8"])
+    assert e.value.code == 2 and "--actions" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        first_action.main(["--run", str(tmp_path / "nothing")])
+    assert e.value.code == 2 and "not a training run" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_first_action_scores_the_greedy_choice_with_the_planner(tmp_path, capsys):
+    """experiments.first_action on a tiny run: one row per condition and run, the pick is the
+    argmax of the run's Q, gains are entropy drops (>= -1e-5, at most the 2 bits), the best of
+    the 16 random actions is their max, and the summary pools the rows."""
+    from experiments import first_action
+    _train(tmp_path / "a", "--episodes", "2", "--seed", "1")
+    out = tmp_path / "first.jsonl"
+    assert first_action.main(["--run", str(tmp_path / "a"), "--actions", "16", "--truths", "2",
+                              "--out", str(out)]) == 0
+    lines = read_jsonl(out)
+    rows, summ = lines[:-1], lines[-1]
+    assert len(rows) == 20 and summ["rows"] == 20 and summ["task"] == "mass"
+    cfg, ts = evaluate.load_train_state(tmp_path / "a")
+    env = make_env(cfg, "test")
+    for r in rows:
+        q = np.asarray(ts.apply_fn(ts.params, env.reset_to(r["condition"]).obs))
+        assert r["pick"] == int(np.argmax(q))
+        assert r["q_pick"] == pytest.approx(float(q.max()), rel=1e-5, abs=1e-6)
+        assert -1e-5 <= r["gain_pick"] <= 2.0 + 1e-5
+        # 16 random actions: the best of 16 is their max, at least their mean
+        assert r["gain_mean"] <= r["gain_best16"] + 1e-6 and r["gain_best16"] == r["gain_max"]
+        assert -1.0 <= r["spearman"] <= 1.0
+    assert summ["gain_pick"] == pytest.approx(np.mean([r["gain_pick"] for r in rows]))
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["rows"] == 20
