@@ -65,6 +65,10 @@ def _stack(trees):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
 
 
+_BOOLS = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}
+"""What ``--set FIELD=VALUE`` accepts for a bool field (case-insensitive); anything else is
+a usage error (it used to read as False)."""
+
 PENDING = "metrics_pending.jsonl"
 """Beside ``metrics.jsonl``: the episodes that finished past ``--episodes`` in the last chunk
 (the parallel episodes still running when the count was reached). They are in the checkpoint's
@@ -254,8 +258,10 @@ def config_from_args(ap, args) -> tuple[TrainConfig, list[Path]]:
         if not sep or name not in fields or name in ("task", "model", "preset"):
             ap.error(f"--set {item!r}: expected FIELD=VALUE with FIELD a TrainConfig field")
         kind = type(getattr(TrainConfig(), name))
+        if kind is bool and value.lower() not in _BOOLS:
+            ap.error(f"--set {item!r}: {value!r} is not a bool (one of {sorted(set(_BOOLS))})")
         try:
-            overrides[name] = (value.lower() in ("1", "true", "yes")) if kind is bool else kind(value)
+            overrides[name] = _BOOLS[value.lower()] if kind is bool else kind(value)
         except ValueError:
             ap.error(f"--set {item!r}: {value!r} is not a {kind.__name__}")
     if "n_envs" in overrides and not make_config(args.preset).replay:

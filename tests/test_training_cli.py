@@ -122,6 +122,7 @@ def test_evaluate_random_on_train_split(tmp_path):
 @pytest.mark.parametrize("module,args", [
     ("experiments.train", ["--task", "size", "--out", "x"]),
     ("experiments.train", ["--model", "cnn", "--out", "x"]),
+    ("experiments.train", ["--set", "double_q=ture", "--out", "x"]),  # not a bool
     ("experiments.train", ["--resume", "--out", "no/such/dir"]),
     ("experiments.evaluate", ["--run", "no/such/dir"]),
     ("experiments.evaluate", ["--model", "oracle", "--task", "mass", "--out", "x"]),
@@ -134,6 +135,16 @@ def test_usage_errors_exit_2(module, args, tmp_path):
     assert p.returncode == 2, p.stderr
     last = p.stderr.strip().splitlines()[-1]
     assert "error:" in last
+    assert not (tmp_path / "x").exists()
+
+
+def test_set_reads_bools_both_ways(tmp_path):
+    for value, want in (("true", True), ("YES", True), ("1", True), ("False", False),
+                        ("no", False), ("0", False)):
+        ap, args = train.parse_args(["--model", "belief", "--out", str(tmp_path / "x"),
+                                     "--set", f"belief_table={value}"])
+        cfg, _ = train.config_from_args(ap, args)
+        assert cfg.belief_table is want, value
     assert not (tmp_path / "x").exists()
 
 
