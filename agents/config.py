@@ -76,6 +76,11 @@ class TrainConfig:
     # stopping rule and its records use the realized reward either way
     reward_target: str = "realized"
     expected_truths: int = 8
+    # training start states: 0 = the spec's 60 training conditions; N > 0 = N conditions
+    # drawn with the reference recipe from another generator
+    # (physim.conditions.draw_conditions), so that a learner cannot fit its first decisions
+    # to 60 fixed start states. Evaluation splits are the reference's either way.
+    train_conditions: int = 0
     # exploration and target network, in completed episodes
     eps_start: float = 0.5
     eps_decay: float = 0.95
@@ -110,14 +115,17 @@ class TrainConfig:
         if self.belief_head not in BELIEF_HEADS:
             raise ValueError(f"unknown belief_head {self.belief_head!r}: expected one of "
                              f"{BELIEF_HEADS}")
-        if not self.belief_table and self.belief_head not in ("actions", "near"):
-            raise ValueError("belief_table=False needs belief_head 'actions' or 'near', got "
+        if not self.belief_table and self.belief_head not in ("actions", "near", "sense"):
+            raise ValueError("belief_table=False needs belief_head 'actions', 'near' or "
+                             "'sense', got "
                              f"{self.belief_head!r}")
         if self.reward_target not in REWARD_TARGETS:
             raise ValueError(f"unknown reward_target {self.reward_target!r}: expected one of "
                              f"{REWARD_TARGETS}")
-        if self.replay_capacity < 0:
-            raise ValueError("TrainConfig.replay_capacity must be >= 0")
+        for name in ("replay_capacity", "train_conditions"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+                raise ValueError(f"TrainConfig.{name} must be an int >= 0, got {v!r}")
         if self.replay_capacity == 0 and self.batch_size != self.n_envs:
             raise ValueError("without replay the batch is the step's n_envs transitions: "
                              f"batch_size must equal n_envs ({self.n_envs}), got {self.batch_size}")
@@ -190,12 +198,25 @@ def parse_hypotheses(text: str) -> Optional[tuple[int, int]]:
 
 
 def make_env(cfg: TrainConfig, split: str = "train", condition: Optional[int] = None):
-    """The :class:`physim.env.PhysimEnv` a run trains (split "train") or is evaluated on.
+    """The :class:`physim.env.PhysimEnv` of a run on the reference ``split`` (its 60 "train"
+    or 20 "test" conditions): what it is evaluated on, and trained on unless
+    ``cfg.train_conditions`` asks for drawn start states (:func:`training_env`).
 
     Cached on the fields that matter, so that runs of one process share an environment and
     with it their compiled programs."""
     return _make_env(cfg.task, cfg.hypotheses, cfg.n_frames, cfg.resync_frames, split,
                      condition, observation_of(cfg.model))
+
+
+def training_env(cfg: TrainConfig):
+    """The environment a run trains on: ``make_env(cfg, "train")``, or with
+    ``cfg.train_conditions = N > 0`` the same task over N drawn conditions
+    (:func:`physim.conditions.draw_conditions`). Observation and action shapes are the
+    same either way, so a checkpoint restores with either."""
+    if cfg.train_conditions == 0:
+        return make_env(cfg, "train")
+    return _make_env(cfg.task, cfg.hypotheses, cfg.n_frames, cfg.resync_frames, "train",
+                     None, observation_of(cfg.model), cfg.train_conditions)
 
 
 def observation_of(model: str) -> str:
@@ -206,8 +227,8 @@ def observation_of(model: str) -> str:
 
 @functools.lru_cache(maxsize=16)
 def _make_env(task, hypotheses, n_frames, resync_frames, split, condition,
-              observation="frames"):
-    from physim.conditions import draw_reference, make_condition_set
+              observation="frames", drawn=0):
+    from physim.conditions import draw_conditions, draw_reference, make_condition_set
     from physim.env import PhysimEnv
     from physim.hypotheses import small_space
     from physim.observer import ObserverConfig
@@ -217,6 +238,10 @@ def _make_env(task, hypotheses, n_frames, resync_frames, split, condition,
         raise ValueError(f"unknown split {split!r}: expected one of {SPLITS}")
     cfg_obs = ObserverConfig(n_frames=n_frames, resync_frames=resync_frames)
     small = parse_hypotheses(hypotheses)
+    if drawn:
+        space = draw_reference()[0] if small is None else small_space(*small)
+        return PhysimEnv(task, split=split, condition=condition, cfg_obs=cfg_obs, space=space,
+                         conditions=draw_conditions(drawn, space), observation=observation)
     if small is None:
         return PhysimEnv(task, split=split, condition=condition, cfg_obs=cfg_obs,
                          observation=observation)

@@ -36,7 +36,7 @@ import jax
 import numpy as np
 
 from agents import evaluation, mouse_evaluation, mouse_ppo, planner, training
-from agents.config import TrainConfig, make_config, make_env
+from agents.config import TrainConfig, make_config, make_env, training_env
 from experiments import runs
 from physim.conditions import SPLITS
 from physim.observer import TARGETS
@@ -54,7 +54,7 @@ def load_train_state(run_dir: Path):
     """(TrainConfig, the Q-network's train state) of the run in ``run_dir`` (its latest
     checkpoint)."""
     cfg = TrainConfig.from_json((run_dir / "config.json").read_text())
-    env = make_env(cfg, "train")
+    env = training_env(cfg)
     template = training.carry_shapes(cfg, env)
     mngr = runs.checkpoint_manager(run_dir)
     carry = runs.restore_checkpoint(mngr, template)

@@ -47,7 +47,7 @@ import numpy as np
 from tqdm import tqdm
 
 from agents.config import (PRESETS, TrainConfig, default_episodes, default_preset,
-                           make_config, make_env)
+                           make_config, training_env)
 from agents.networks import MODELS
 from agents import sharding, training
 from experiments import runs
@@ -120,7 +120,7 @@ def train(cfg: TrainConfig, dirs: list[Path], resume: bool = False, progress: bo
     n_seeds = len(dirs)
     vmapped = n_seeds > 1
     cfgs = [dataclasses.replace(cfg, seed=cfg.seed + k) for k in range(n_seeds)]
-    env = make_env(cfg, "train")
+    env = training_env(cfg)
     layout = sharding.training_layout(cfg.n_envs, n_seeds if vmapped else None, devices)
     writer = jax.process_index() == 0  # several processes: one writes config and metrics
     # one seed's carry restored straight into its sharded layout (the seeds layout: whole)

@@ -175,6 +175,24 @@ def reference_conditions(seed: int = 0) -> tuple[ConditionSet, ConditionSet]:
     return train, test
 
 
+DRAWN_SEED = 1  # the generator of draw_conditions; 0 is the reference's own
+
+
+def draw_conditions(n: int, space: HypothesisSpace, seed: int = DRAWN_SEED) -> ConditionSet:
+    """n fresh conditions with the reference recipe (:func:`draw_condition_arrays`) from
+    ``RandomState(seed)``, their truths uniform over ``space``'s masses and forces.
+
+    For training on more start states than the spec's 60 (``TrainConfig.train_conditions``).
+    The reference's test conditions come from ``RandomState(0)``; these from any other seed
+    share none of them (continuous start positions). ValueError unless n >= 1.
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"the number of conditions must be an int >= 1, got {n!r}")
+    rng = np.random.RandomState(seed)
+    return make_condition_set(*draw_condition_arrays(rng, int(n), space.n_masses,
+                                                     space.n_forces), space)
+
+
 def get_split(name: str, seed: int = 0) -> ConditionSet:
     """The reference "train" or "test" conditions; ValueError for any other name."""
     if name not in SPLITS:

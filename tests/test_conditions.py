@@ -7,6 +7,7 @@ from physim.conditions import (
     Condition,
     ConditionSet,
     draw_condition_arrays,
+    draw_conditions,
     draw_reference,
     get_split,
     make_condition_set,
@@ -106,3 +107,25 @@ def test_make_condition_set_validates_indices():
         make_condition_set(pos, pos, [0, 0], [0, -1], space)
     with pytest.raises(ValueError):
         make_condition_set(np.zeros((3, 4, 2)), pos, [0, 0], [0, 0], space)
+
+
+def test_drawn_conditions_follow_the_recipe_and_miss_the_reference():
+    """draw_conditions: the reference recipe from another generator, truths inside the space,
+    reproducible, and none of its start states is a reference condition."""
+    space = small_space(3, 5)
+    cs = draw_conditions(200, space)
+    assert len(cs) == 200
+    pos, vel, mi, fi = draw_condition_arrays(np.random.RandomState(1), 200, 3, 5)
+    np.testing.assert_array_equal(cs.pos, pos.astype(np.float32))
+    np.testing.assert_array_equal(cs.force_index, fi)
+    assert mi.max() < 3 and fi.max() < 5 and len(set(mi)) == 3 and len(set(fi)) == 5
+    np.testing.assert_array_equal(cs.masses, space.masses[mi])
+    assert np.all(cs.pos >= 0.45) and np.all(cs.pos <= 5.55) and np.all(np.abs(cs.vel) <= 2)
+    np.testing.assert_array_equal(draw_conditions(200, space).vel, cs.vel)
+    assert not np.array_equal(draw_conditions(200, space, seed=2).pos, cs.pos)
+    for ref in reference_conditions():
+        same = np.all(np.isclose(cs.pos[:, None], ref.pos[None]), axis=(2, 3))
+        assert not same.any()
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(ValueError, match="int >= 1"):
+            draw_conditions(bad, space)
