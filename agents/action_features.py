@@ -34,6 +34,27 @@ contact, 1/4 at 2 m; the root keeps typical values away from 0):
 
 * c_j (4; zeros for j = k and when nothing is grabbed);
 * c_j times the force entropy of the pair {k, j} (4), and their sum (1).
+
+With ``sensitivity=True`` as well (the ``"sense"`` head), :data:`N_SENSE_FEATURES` = 13 more:
+what the observer's likelihood (SPEC section 4) would see of each pair's force. A force
+changes a puck's velocity by about ``a tau`` within a resync window (``a = 6 / max(d, 0.5)**2``
+m/s^2, the law at s = 3 and masses 2, ``tau`` = 0.1 s), and the likelihood compares speed
+(scale 0.2758) and direction (scale 0.6542): the direction of a *slow* puck turns by up to pi
+under a force that barely changes a fast one's, so the same closeness says far more about the
+pair when one of its pucks moves slowly. At 8 points along the action (frames 5, 10, .., 40),
+the grabbed puck on the cursor path with the path's velocity, the others coasting as above,
+per ordered pair (i -> j) ``x = min(a tau / max(|v_j|, 0.2), pi)`` and
+``e_ij = x**2 / 0.6542 + (a tau)**2 / 0.2758``; per pair q = {i, j}, ``S_q`` = the mean over
+the points of ``e_ij + e_ji``:
+
+* log(1 + S_q) / 4 (6, in FORCE_PAIRS order);
+* the same times the pair's force entropy (6), and log(1 + sum_q S_q h_q) / 4 (1).
+
+Unlike the blocks above it counts every pair, grabbed or not: grabbing a puck changes its
+speed, and with it how much the pairs of that puck show. On the force task's first states
+(24 training conditions, 64 random actions each, gains from 16 truths), the rank
+correlation of ``sum_q S_q`` with the planner's expected gain is 0.42 per state, against at
+most 0.26 for any single feature above (docs/agents.md).
 """
 
 from __future__ import annotations
@@ -47,6 +68,7 @@ from physim.hypotheses import FORCE_PAIRS, N_PUCKS
 
 N_FEATURES = 34
 N_NEAR_FEATURES = 9
+N_SENSE_FEATURES = 13
 TAIL = 1 + 2 + N_PUCKS * 4 + N_PUCKS * 3 + N_PUCKS + len(FORCE_PAIRS)
 """The belief observation's last entries this reads: actions taken, cursor, the pucks' state,
 the cursor's offset from each puck, the entropy left per puck and pair (physim.belief_obs)."""
@@ -83,20 +105,34 @@ def tables(n_frames: int = 40):
     return _TABLES[n_frames]
 
 
-def n_features(proximity: bool = False) -> int:
-    """Features per action: 34, or 43 with the proximity block."""
-    return N_FEATURES + (N_NEAR_FEATURES if proximity else 0)
+def n_features(proximity: bool = False, sensitivity: bool = False) -> int:
+    """Features per action: 34, 43 with the proximity block, 56 with the sensitivity block
+    as well."""
+    return N_FEATURES + (N_NEAR_FEATURES if proximity else 0) + (
+        N_SENSE_FEATURES if sensitivity else 0)
 
 
 _DT = 1.0 / 60.0
 _ARENA_LOW = np.array([0.25, 0.25], np.float32)
 _ARENA_HIGH = np.array([5.75, 3.75], np.float32)
 _CONTACT = 0.5  # m, two radii: the force law's clamp (SPEC section 1)
+# the sensitivity block: the force law's scale (s = 3, masses 2), the window time, the speed
+# floor, the observer's speed and direction scales (SPEC section 4)
+_SENSE_ACC, _SENSE_TAU, _SENSE_MIN_SPEED = 6.0, 0.1, 0.2
+_SPEED_SCALE, _ANGLE_SCALE = 0.2758276, 0.6542066
+_SENSE_POINTS = 8
 
 
-def action_features(belief, n_frames: int = 40, proximity: bool = False):
+def action_features(belief, n_frames: int = 40, proximity: bool = False,
+                    sensitivity: bool = False, actions=None):
     """belief float32 [..., D_b] (the belief part of the observation) -> [..., 645, F],
-    F = :func:`n_features` (proximity) (34 or 43)."""
+    F = :func:`n_features` (proximity, sensitivity) (34, 43 or 56; sensitivity needs
+    proximity). With ``actions`` int [...] (one per row): the features of those actions
+    only, [..., 1, F]; the sensitivity block, by far the costliest, is then computed for
+    them alone (what the learner's loss needs)."""
+    if sensitivity and not proximity:
+        raise ValueError("the sensitivity block comes after the proximity block: "
+                         "sensitivity=True needs proximity=True")
     onehot, offsets, first_off = (jnp.asarray(t) for t in tables(n_frames))
     tail = belief[..., -TAIL:]
     batch = belief.shape[:-1]
@@ -148,4 +184,52 @@ def action_features(belief, n_frames: int = 40, proximity: bool = False):
         h_near = close * jnp.einsum("ak,...kj->...aj", grabbed, h_kj)
         feats += [close, h_near, jnp.sum(h_near, -1, keepdims=True)]
     out = jnp.concatenate(feats, axis=-1)
+    if actions is not None:
+        out = jnp.take_along_axis(out, jnp.asarray(actions)[..., None, None], axis=-2)
+    if sensitivity:
+        s_q = _pair_sensitivity(cursor, pos, vel, n_frames, actions)       # [..., A or 1, 6]
+        s_h = s_q * h_pair[..., None, :]
+        out = jnp.concatenate([out, jnp.log1p(s_q) / 4.0, jnp.log1p(s_h) / 4.0,
+                               jnp.log1p(jnp.sum(s_h, -1, keepdims=True)) / 4.0], axis=-1)
     return out
+
+
+def _sense_offsets(n_frames: int):
+    """The path offsets at frames T/8, 2T/8, .., T [A, 8, 2] (numpy, computed once)."""
+    key = ("sense", n_frames)
+    if key not in _TABLES:
+        with jax.ensure_compile_time_eval():
+            p = jnp.arange(1, _SENSE_POINTS + 1, dtype=jnp.float32) / _SENSE_POINTS
+            _TABLES[key] = np.stack([np.asarray(action_offsets(i, p))
+                                     for i in range(N_ACTIONS)]).astype(np.float32)
+    return _TABLES[key]
+
+
+def _pair_sensitivity(cursor, pos, vel, n_frames, actions=None):
+    """S_q of the module docstring: cursor [..., 2], pos / vel [..., 4, 2] (m, m/s) ->
+    float32 [..., 645, 6], or [..., 1, 6] for ``actions`` int [...]."""
+    off = jnp.asarray(_sense_offsets(n_frames))                          # [A, P, 2]
+    obj = np.arange(N_ACTIONS) % N_OBJECTS
+    grabbed = jnp.asarray(np.eye(N_OBJECTS, dtype=np.float32)[obj][:, 1:])   # [A, 4]
+    if actions is not None:  # [..., 1, P, 2] and [..., 1, 4]
+        actions = jnp.asarray(actions)[..., None]
+        off, grabbed = off[actions], grabbed[actions]
+    t = jnp.arange(1, _SENSE_POINTS + 1, dtype=jnp.float32) * (n_frames * _DT / _SENSE_POINTS)
+    coast = jnp.clip(pos[..., None, :, :] + vel[..., None, :, :] * t[:, None, None],
+                     jnp.asarray(_ARENA_LOW), jnp.asarray(_ARENA_HIGH))   # [..., P, 4, 2]
+    path = clip_cursor(cursor[..., None, None, :] + off)                 # [..., A, P, 2]
+    prev = jnp.concatenate([jnp.broadcast_to(cursor[..., None, None, :], path[..., :1, :].shape),
+                            path[..., :-1, :]], axis=-2)
+    path_v = (path - prev) / (n_frames * _DT / _SENSE_POINTS)            # [..., A, P, 2]
+    g = grabbed[..., :, None, :, None]                                   # [(...,) A, 1, 4, 1]
+    x = g * path[..., :, :, None, :] + (1.0 - g) * coast[..., None, :, :, :]       # [..., A, P, 4, 2]
+    v = g * path_v[..., :, :, None, :] + (1.0 - g) * vel[..., None, None, :, :]
+    speed = jnp.sqrt(jnp.sum(jnp.square(v), -1) + 1e-12)                 # [..., A, P, 4]
+    d = jnp.sqrt(jnp.sum(jnp.square(x[..., :, None, :] - x[..., None, :, :]), -1) + 1e-12)
+    dv = _SENSE_ACC / jnp.square(jnp.maximum(d, _CONTACT)) * _SENSE_TAU  # [..., A, P, 4, 4]
+    turn = jnp.minimum(dv / jnp.maximum(speed[..., None, :], _SENSE_MIN_SPEED), jnp.pi)
+    e = jnp.square(turn) / _ANGLE_SCALE + jnp.square(dv) / _SPEED_SCALE  # [i, j]: on j from i
+    e = jnp.mean(e, axis=-3)                                             # [..., A, 4, 4]
+    i_idx = np.array([i for i, _ in FORCE_PAIRS])
+    j_idx = np.array([j for _, j in FORCE_PAIRS])
+    return e[..., i_idx, j_idx] + e[..., j_idx, i_idx]

@@ -93,7 +93,8 @@ class RQNetwork(nn.Module):
         return jnp.reshape(q, batch + (self.n_actions,))
 
 
-BELIEF_HEADS = ("plain", "factored", "actions", "near")
+BELIEF_HEADS = ("plain", "factored", "actions", "near", "sense")
+_FEATURE_HEADS = ("actions", "near", "sense")
 
 
 class BeliefQNetwork(nn.Module):
@@ -116,9 +117,12 @@ class BeliefQNetwork(nn.Module):
     * ``"near"``: the same, with the proximity block of the features (``proximity=True``: how
       close the drag brings the grabbed puck to each other puck, times what is unknown about
       that pair's force).
+    * ``"sense"``: the ``"near"`` features and the sensitivity block (``sensitivity=True``:
+      how much each pair's force would turn or speed up its pucks, slow ones most, as the
+      observer's likelihood weighs it).
 
     With ``table=False`` the per-action table A_joint is left out (the ``"actions"`` and
-    ``"near"`` heads only): Q = V(h) + MLP(W h + U phi(a)), so an action's score comes from
+    ``"near"`` or ``"sense"`` heads only): Q = V(h) + MLP(W h + U phi(a)), so an action's score comes from
     its features alone. A_joint has a row of weights per action, trained only on the few
     transitions that took that action (about 8 per action in an 800-episode run), and the
     greedy argmax over 645 such rows picks the ones whose noise came out high.
@@ -141,9 +145,9 @@ class BeliefQNetwork(nn.Module):
         if self.head not in BELIEF_HEADS:
             raise ValueError(f"unknown belief head {self.head!r}: expected one of "
                              f"{BELIEF_HEADS}")
-        if not self.table and self.head not in ("actions", "near"):
+        if not self.table and self.head not in _FEATURE_HEADS:
             raise ValueError(f"the belief head {self.head!r} needs its per-action table: "
-                             "table=False only with the 'actions' or 'near' head")
+                             f"table=False only with the {_FEATURE_HEADS} heads")
         if obs.shape[-1] <= self.frames_size:
             raise ValueError(f"the belief network needs frames + belief features (more than "
                              f"{self.frames_size} inputs), got {obs.shape[-1]}: use "
@@ -166,20 +170,19 @@ class BeliefQNetwork(nn.Module):
             # a = obj + 5 * kind: the [kind, obj] grid flattened in C order
             adv = adv + jnp.reshape(a_kind[..., :, None] + a_obj[..., None, :], adv.shape)
         q = value + adv
-        if self.head in ("actions", "near"):
+        if self.head in _FEATURE_HEADS:
             n_frames = self.frames_size // 16
-            near = self.head == "near"
+            near, sense = self.head in ("near", "sense"), self.head == "sense"
             h = nn.Dense(self.action_hidden)(x)[..., None, :]           # [..., 1, U]
             feat_layer = nn.Dense(self.action_hidden, use_bias=False)
             out1 = nn.Dense(self.action_hidden)
             out2 = nn.Dense(1)
             if action is not None:  # one action per row: its features only
-                phi = action_features(belief, n_frames, near)          # [..., A, F]
-                phi = jnp.take_along_axis(phi, jnp.asarray(action)[..., None, None], axis=-2)
+                phi = action_features(belief, n_frames, near, sense, action)  # [..., 1, F]
                 z = nn.relu(h + feat_layer(phi))
                 q_a = out2(nn.relu(out1(z)))[..., 0, 0]
                 return jnp.take_along_axis(q, jnp.asarray(action)[..., None], -1)[..., 0] + q_a
-            z = nn.relu(h + feat_layer(action_features(belief, n_frames, near)))  # [..., A, U]
+            z = nn.relu(h + feat_layer(action_features(belief, n_frames, near, sense)))  # [..., A, U]
             q = q + out2(nn.relu(out1(z)))[..., 0]
         if action is not None:
             return jnp.take_along_axis(q, jnp.asarray(action)[..., None], -1)[..., 0]

@@ -9,12 +9,14 @@ import numpy as np
 import pytest
 
 from agents import dqn, replay as rb
-from agents.action_features import N_FEATURES, N_NEAR_FEATURES, action_features, n_features
-from agents.config import make_config, make_env
+from agents.action_features import (N_FEATURES, N_NEAR_FEATURES, N_SENSE_FEATURES,
+                                    action_features, n_features)
+from agents.config import TrainConfig, make_config, make_env, training_env
 from agents.networks import make_network
 from experiments import evaluate, train
 from experiments.runs import read_jsonl
 from physim import belief_obs, observer as O
+from physim.conditions import draw_conditions
 from physim.actions import action_path, decode_action, eased_kind, encode_action
 from physim.env import MAX_ACTIONS, PhysimEnv
 from physim.hypotheses import FORCE_PAIRS
@@ -116,7 +118,7 @@ def test_factored_head_adds_object_and_path_terms():
 
 
 @pytest.mark.parametrize("head,table", [("plain", True), ("factored", True), ("actions", True),
-                                        ("near", True), ("near", False)])
+                                        ("near", True), ("near", False), ("sense", False)])
 def test_q_of_the_taken_action_equals_its_entry(head, table):
     """net(obs, action) (what the loss uses) is net(obs)[action], for a batch."""
     net = make_network("belief", n_frames=10, belief_hidden=(32,), belief_head=head,
@@ -193,6 +195,52 @@ def test_proximity_features_follow_the_force_law():
     np.testing.assert_allclose(f[8], np.sum(close * h), atol=1e-5)
     assert np.sum(f[:4] > 0) == 3
     assert not np.any(phi[encode_action(eased_kind("cubic-in-out", 1), 0), N_FEATURES:])
+
+
+def test_sensitivity_features_follow_the_likelihood():
+    """The "sense" head's block, recomputed here by loops over pairs and the docstring's 8
+    points: the grabbed puck on the cursor path with the path's velocity, the others
+    coasting; per ordered pair the turn min(a tau / max(|v_j|, 0.2), pi) and the speed change
+    a tau, weighed by the observer's scales. For a grab and for no grab."""
+    env = make_env(_tiny_cfg())
+    state = env.step(env.reset_to(1), 222)
+    b = state.obs[env.frames_size:]
+    phi = np.asarray(action_features(b, 10, proximity=True, sensitivity=True))
+    assert phi.shape == (645, n_features(True, True)) == (
+        645, N_FEATURES + N_NEAR_FEATURES + N_SENSE_FEATURES)
+    np.testing.assert_array_equal(phi[:, :N_FEATURES + N_NEAR_FEATURES],
+                                  np.asarray(action_features(b, 10, proximity=True)))
+    pos = np.asarray(state.info["world"].pos, np.float64)
+    vel = np.asarray(state.info["world"].vel, np.float64)
+    cursor = np.asarray(state.info["cursor"], np.float64)
+    h_pair = np.asarray(b[-6:], np.float64)  # FORCE_PAIRS order
+    p = np.arange(1, 9) / 8
+    dt = (10 / 60.0) / 8
+    for a in (encode_action(eased_kind("quad-out", 2), 3), encode_action(eased_kind("quad-out", 2), 0)):
+        k = a % 5 - 1
+        x = np.clip(pos[None] + vel[None] * (p * 10 / 60.0)[:, None, None], 0.25, [5.75, 3.75])
+        v = np.repeat(vel[None], 8, 0)
+        if k >= 0:
+            path = np.asarray(action_path(a, cursor, p), np.float64)
+            x[:, k] = path
+            v[:, k] = np.diff(np.concatenate([cursor[None], path]), axis=0) / dt
+        s = np.zeros(len(FORCE_PAIRS))
+        for q, (i, j) in enumerate(FORCE_PAIRS):
+            for src, dst in ((i, j), (j, i)):
+                dv = 6.0 / np.maximum(np.linalg.norm(x[:, src] - x[:, dst], axis=-1), 0.5) ** 2 * 0.1
+                turn = np.minimum(dv / np.maximum(np.linalg.norm(v[:, dst], axis=-1), 0.2), np.pi)
+                s[q] += np.mean(turn ** 2 / 0.6542066 + dv ** 2 / 0.2758276)
+        f = phi[a, N_FEATURES + N_NEAR_FEATURES:]
+        np.testing.assert_allclose(f[:6], np.log1p(s) / 4, rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(f[6:12], np.log1p(s * h_pair) / 4, rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(f[12], np.log1p(np.sum(s * h_pair)) / 4, rtol=1e-4)
+    picked = jnp.asarray([[0, 222], [644, 17]])  # the learner's path: the asked actions only
+    batch = jnp.stack([jnp.stack([b, b]), jnp.stack([b, b])])
+    sub = np.asarray(action_features(batch, 10, True, True, picked))
+    assert sub.shape == (2, 2, 1, phi.shape[1])
+    np.testing.assert_allclose(sub[..., 0, :], phi[np.asarray(picked)], rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="needs proximity"):
+        action_features(b, 10, sensitivity=True)
 
 
 def test_loss_falls_on_a_tiny_configuration():
@@ -337,3 +385,20 @@ def test_first_action_scores_the_greedy_choice_with_the_planner(tmp_path, capsys
         assert -1.0 <= r["spearman"] <= 1.0
     assert summ["gain_pick"] == pytest.approx(np.mean([r["gain_pick"] for r in rows]))
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["rows"] == 20
+
+
+def test_drawn_training_conditions_change_the_training_env_only():
+    """train_conditions = N: the run trains on N drawn start states (same shapes, so its
+    checkpoint restores either way) and is still evaluated on the reference splits."""
+    plain, drawn = _tiny_cfg(), _tiny_cfg(train_conditions=100)
+    env = training_env(drawn)
+    assert env.n_conditions == 100 and training_env(plain) is make_env(plain, "train")
+    assert make_env(drawn, "train").n_conditions == 60
+    assert make_env(drawn, "test").n_conditions == 20
+    assert env.observation_size == make_env(plain, "train").observation_size
+    want = draw_conditions(100, env.space)
+    np.testing.assert_array_equal(env.conditions.pos, want.pos)
+    np.testing.assert_array_equal(env.conditions.masses, want.masses)
+    assert TrainConfig.from_json(drawn.to_json()) == drawn
+    with pytest.raises(ValueError, match="train_conditions must be an int >= 0"):
+        _tiny_cfg(train_conditions=-1)
