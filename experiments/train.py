@@ -2,11 +2,13 @@
 
     python -m experiments.train --task {mass,force} --model {mlp,mlp_target,rqn} \\
         --episodes N --seed S --preset {paper,fast} --out DIR [--seeds K] [--resume] \
-        [--devices N] [--distributed [--coordinator HOST:PORT --num-processes P --process-id I]]
+        [--checkpoint-every SECONDS] [--devices N] [--distributed [--coordinator HOST:PORT --num-processes P --process-id I]]
 
 Writes ``DIR/config.json``, ``DIR/metrics.jsonl`` (one line per training episode: episode,
 target_bits, mismatched_bits, steps, loss, epsilon, condition, seed) and ``DIR/checkpoint/``
-(orbax, after every chunk of ``chunk_episodes``). ``--seeds K`` trains seeds S..S+K-1 in one
+(orbax: after the first chunk of ``chunk_episodes`` that ends ``--checkpoint-every``
+seconds or more after the last save, default 60, 0 = every chunk; after the last chunk; and
+on Ctrl-C). ``--seeds K`` trains seeds S..S+K-1 in one
 compiled program (vmapped) and writes one run directory per seed, ``DIR/seed_<s>``.
 ``--resume`` continues each run from its last checkpoint (``--episodes`` may extend it) and
 ends with the same metrics as an uninterrupted run (the parallel episodes that finished past
@@ -112,11 +114,25 @@ def _write_pending(run_dir: Path, rows: list[dict]) -> None:
         path.unlink()
 
 
+CHECKPOINT_EVERY_S = 60.0
+"""Default seconds between checkpoints (``--checkpoint-every``). A checkpoint holds the
+replay buffer (up to 100 MB per seed in the ``fast`` preset), and saving one after every
+chunk cost about 0.5-1 s per seed and chunk. A crash now costs at most this long plus one
+chunk of recomputation; ``--resume`` is exact either way (it restarts from the last
+checkpoint and cuts ``metrics.jsonl`` back to it)."""
+
+
 def train(cfg: TrainConfig, dirs: list[Path], resume: bool = False, progress: bool = True,
-          devices=None):
+          devices=None, checkpoint_every_s: float = CHECKPOINT_EVERY_S):
     """Train seeds cfg.seed .. cfg.seed + len(dirs) - 1 into ``dirs``; returns the carry
     (stacked over seeds when there are several). ``devices``: the devices to split the run
-    over (default all, ``jax.devices()``; the rule is :mod:`agents.sharding`'s)."""
+    over (default all, ``jax.devices()``; the rule is :mod:`agents.sharding`'s).
+
+    Checkpoints are saved after the first chunk that ends ``checkpoint_every_s`` seconds or
+    more after the last save (0: after every chunk), after the last chunk, and on
+    KeyboardInterrupt (the last chunk whose metrics rows were all written)."""
+    if not checkpoint_every_s >= 0:
+        raise ValueError(f"checkpoint_every_s must be >= 0, got {checkpoint_every_s!r}")
     n_seeds = len(dirs)
     vmapped = n_seeds > 1
     cfgs = [dataclasses.replace(cfg, seed=cfg.seed + k) for k in range(n_seeds)]
@@ -154,28 +170,50 @@ def train(cfg: TrainConfig, dirs: list[Path], resume: bool = False, progress: bo
     if layout.mesh is not None and progress and writer:
         tqdm.write(f"devices: {json.dumps(layout.describe())}")
     c_ep = cfg.chunk_episodes
-    while int(done().min()) < cfg.episodes:
-        before = done()
-        target = int(min(((before // c_ep) + 1).min() * c_ep, cfg.episodes))
-        carry, rec = chunk(carry, np.int32(target))  # numpy: a host value on every process
-        after = done()
-        tail = []
-        for k, (c, d) in enumerate(zip(cfgs, dirs)):
-            rows, beyond = _records(rec, k if vmapped else None, int(before[k]), cfg.episodes,
-                                    c.seed)
-            if writer:
-                runs.append_jsonl(d / "metrics.jsonl", rows)
-                _write_pending(d, beyond)
-            tail += rows
-        for k, (d, m) in enumerate(zip(dirs, mngrs)):
+
+    def save(carry, counts):
+        for k, m in enumerate(mngrs):
             one = jax.tree.map(lambda a: a[k], carry) if vmapped else carry
-            runs.save_checkpoint(m, int(after[k]), one)
-        bar.update(min(int(after.min()), cfg.episodes) - bar.n)
-        if tail:
-            bar.set_postfix(target_bits=f"{np.mean([r['target_bits'] for r in tail]):.2f}")
-    bar.close()
-    for m in mngrs:
-        m.close()
+            runs.save_checkpoint(m, int(counts[k]), one)
+
+    # logged: the last carry whose chunk's metrics rows are all written (what a checkpoint
+    # may hold); saved: whether the checkpoints hold it
+    last_save, logged, saved = time.monotonic(), carry, True
+    try:
+        while int(done().min()) < cfg.episodes:
+            before = done()
+            target = int(min(((before // c_ep) + 1).min() * c_ep, cfg.episodes))
+            carry, rec = chunk(carry, np.int32(target))  # numpy: a host value on every process
+            after = done()
+            tail = []
+            for k, (c, d) in enumerate(zip(cfgs, dirs)):
+                rows, beyond = _records(rec, k if vmapped else None, int(before[k]),
+                                        cfg.episodes, c.seed)
+                if writer:
+                    runs.append_jsonl(d / "metrics.jsonl", rows)
+                    _write_pending(d, beyond)
+                tail += rows
+            logged, saved = carry, False
+            # several processes save together (orbax's save is collective): every chunk, so
+            # that no process's clock decides alone
+            if (int(after.min()) >= cfg.episodes or jax.process_count() > 1
+                    or time.monotonic() - last_save >= checkpoint_every_s):
+                save(carry, after)
+                last_save, saved = time.monotonic(), True
+            bar.update(min(int(after.min()), cfg.episodes) - bar.n)
+            if tail:
+                bar.set_postfix(target_bits=f"{np.mean([r['target_bits'] for r in tail]):.2f}")
+    except KeyboardInterrupt:
+        if not saved:
+            try:
+                save(logged, np.atleast_1d(sharding.fetch(logged.n_completed)))
+            except Exception as e:  # e.g. interrupted inside a save: the older one stands
+                tqdm.write(f"interrupted: no checkpoint of the last chunk ({e})")
+        raise
+    finally:
+        bar.close()
+        for m in mngrs:
+            m.close()
     return carry
 
 
@@ -201,6 +239,10 @@ def parse_args(argv=None):
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override any TrainConfig field, e.g. --set gamma=0.9 (repeatable)")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--checkpoint-every", type=float, default=CHECKPOINT_EVERY_S,
+                    metavar="SECONDS",
+                    help="seconds between checkpoints (default %(default)s; 0: after every "
+                         "chunk); the last chunk is always saved")
     ap.add_argument("--devices", type=int, default=None,
                     help="use the first N devices (default: all)")
     dist = ap.add_argument_group("several hosts (jax.distributed)")
@@ -220,6 +262,8 @@ def parse_args(argv=None):
         ap.error("--coordinator / --num-processes / --process-id need --distributed")
     if args.seeds < 1:
         ap.error("--seeds must be >= 1")
+    if not args.checkpoint_every >= 0:
+        ap.error("--checkpoint-every must be >= 0")
     if args.episodes is not None and args.episodes < 1:
         ap.error("--episodes must be >= 1")
     return ap, args
@@ -287,7 +331,7 @@ def main(argv=None):
         devices = jax.devices()[:args.devices]
     t0 = time.perf_counter()
     carry = train(cfg, dirs, resume=args.resume, progress=not args.no_progress,
-                  devices=devices)
+                  devices=devices, checkpoint_every_s=args.checkpoint_every)
     wall = time.perf_counter() - t0
     layout = sharding.training_layout(cfg.n_envs, len(dirs) if len(dirs) > 1 else None,
                                       devices)

@@ -86,6 +86,42 @@ def test_resume_equals_uninterrupted(run4, tmp_path):
     assert (d / "metrics.jsonl").read_bytes() == (run4 / "metrics.jsonl").read_bytes()
 
 
+def _checkpoint_steps(run_dir):
+    return sorted(int(p.name) for p in (run_dir / "checkpoint").iterdir() if p.name.isdigit())
+
+
+def test_checkpoint_cadence_and_interrupt(run4, tmp_path, monkeypatch):
+    """--checkpoint-every: with a long interval only the last chunk is saved, and the run is
+    the same; a Ctrl-C saves the last chunk whose metrics were written, and --resume from it
+    ends with the uninterrupted run's metrics."""
+    d = tmp_path / "long"
+    _train(d, "--episodes", "5", "--seed", "3", "--checkpoint-every", "1e9")
+    assert _checkpoint_steps(d) == [5]  # chunks end at 2, 4, 5
+    assert (d / "metrics.jsonl").read_bytes() == (run4 / "metrics.jsonl").read_bytes()
+    _train(tmp_path / "every", "--episodes", "5", "--seed", "3", "--checkpoint-every", "0")
+    assert _checkpoint_steps(tmp_path / "every") == [4, 5]  # max_to_keep = 2
+
+    # interrupt while the second chunk's metrics are written: the first chunk is saved
+    append, calls = train.runs.append_jsonl, []
+
+    def interrupted(path, rows):
+        calls.append(len(rows))
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        append(path, rows)
+
+    monkeypatch.setattr(train.runs, "append_jsonl", interrupted)
+    d = tmp_path / "cut"
+    with pytest.raises(KeyboardInterrupt):
+        _train(d, "--episodes", "5", "--seed", "3", "--checkpoint-every", "1e9")
+    monkeypatch.setattr(train.runs, "append_jsonl", append)
+    assert _checkpoint_steps(d) == [2] and len(read_jsonl(d / "metrics.jsonl")) == 2
+    assert train.main(["--resume", "--out", str(d), "--no-progress"]) == 0
+    assert (d / "metrics.jsonl").read_bytes() == (run4 / "metrics.jsonl").read_bytes()
+    with pytest.raises(SystemExit):
+        train.main(TINY + ["--out", str(tmp_path / "bad"), "--checkpoint-every", "-1"])
+
+
 @pytest.mark.slow
 def test_seeds_train_in_one_program(run4, tmp_path):
     _train(tmp_path / "s", "--episodes", "5", "--seed", "2", "--seeds", "2")
