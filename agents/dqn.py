@@ -42,8 +42,13 @@ def create_train_state(cfg, key: jax.Array, obs_size: int) -> QTrainState:
                        (cfg.belief_width,) * cfg.belief_layers, cfg.belief_frames,
                        cfg.belief_head, cfg.belief_table)
     params = net.init(key, jnp.zeros((obs_size,), jnp.float32))
-    return QTrainState.create(apply_fn=net.apply, params=params,
-                              tx=_adam(cfg.learning_rate), target_params=params)
+    ts = QTrainState.create(apply_fn=net.apply, params=params, tx=_adam(cfg.learning_rate),
+                            target_params=params)
+    # flax starts the step count as a Python int (a weakly typed argument to jit); as an
+    # int32 array it has the type it has after an update and after a checkpoint restore, so
+    # a fresh run, its later chunks and a resumed run share one compiled program (in one
+    # process and through JAX's persistent compilation cache)
+    return ts.replace(step=jnp.zeros((), jnp.int32))
 
 
 def bootstrap_params(cfg, ts: QTrainState):

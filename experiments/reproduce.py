@@ -2,7 +2,7 @@
 
     python -m experiments.reproduce [--quick | --full] --out DIR [--jobs J]
         [--episodes N] [--seeds K] [--preset {paper,fast}] [--no-planner]
-        [--belief-episodes N] [--no-belief]
+        [--belief-episodes N] [--no-belief] [--no-compile-cache]
 
 Trains the paper's three models (MLP, MLP + target network, RQN) and the belief-aware agent
 (model ``belief``, its own preset and budget) on both tasks (``experiments.train``, one
@@ -16,6 +16,10 @@ conditions, times one decision of the belief network against the planner's scori
   baselines' games (random on the training conditions draws the Figure 3a/b baseline);
 * ``reproduce.json``: the settings, the wall time of the call and of each job, and the same of
   every earlier call into DIR (``earlier_calls``; the report lists them);
+* ``jax_cache/``: JAX's persistent compilation cache of the workers (unless
+  ``--no-compile-cache`` or ``$JAX_COMPILATION_CACHE_DIR``, which is used instead): programs
+  one worker compiled are loaded, not compiled again, by the other and by every later call
+  into DIR (a resumed call, or ``--full`` over a ``--quick`` directory: same programs);
 * ``baselines/<task>_decision_cost.json``: seconds per decision of both;
 * ``figures/fig3a.png`` .. ``fig4c.png`` and ``agents.png`` (the agents side by side;
   :mod:`experiments.figures`), ``stats.json`` (every
@@ -200,9 +204,19 @@ def cost_job(out: Path, scale: Scale, task: str, _=None) -> dict:
     return dict(job=f"decision cost {task}", eval_s=round(time.perf_counter() - t0, 1))
 
 
-def run_jobs(out: Path, scale: Scale, jobs: int, progress: bool = True) -> list[dict]:
+def compile_cache_dir(out: Path, enabled: bool = True) -> Optional[str]:
+    """Where the workers keep JAX's persistent compilation cache: ``$JAX_COMPILATION_CACHE_DIR``
+    if set (JAX reads it itself: None), else ``DIR/jax_cache`` (None if not ``enabled``)."""
+    if not enabled or os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return None
+    return str((out / "jax_cache").absolute())
+
+
+def run_jobs(out: Path, scale: Scale, jobs: int, progress: bool = True,
+             compile_cache: Optional[str] = None) -> list[dict]:
     """Every training and baseline job, longest first, in ``jobs`` worker processes (spawned:
-    jax must not be forked; one training process keeps about one core busy)."""
+    jax must not be forked; one training process keeps about one core busy), with
+    ``compile_cache`` as their persistent compilation cache (:func:`compile_cache_dir`)."""
     order = (("belief",) if scale.belief else ()) + ("rqn", "mlp", "mlp_target")
     work = [(train_job, t, m) for m in order for t in TARGETS]
     if scale.planner:
@@ -211,7 +225,7 @@ def run_jobs(out: Path, scale: Scale, jobs: int, progress: bool = True) -> list[
     if scale.belief and scale.planner and scale.decision_cost:
         work += [(cost_job, t, None) for t in TARGETS]
     return run_pool([(fn, (out, scale, t, x)) for fn, t, x in work], jobs, "reproduce",
-                    progress)
+                    progress, compile_cache)
 
 
 def load_records(out: Path, scale: Scale) -> tuple[dict, dict]:
@@ -330,6 +344,8 @@ def main(argv=None):
     ap.add_argument("--frames", type=int, help="frames per action (smoke tests: fewer)")
     ap.add_argument("--chunk-episodes", type=int, help="episodes per compiled chunk")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--no-compile-cache", action="store_true",
+                    help="do not keep compiled programs in DIR/jax_cache")
     args = ap.parse_args(argv)
     runs.check_writable(ap, args.out)
     name = "full" if args.full else "quick"
@@ -360,7 +376,9 @@ def main(argv=None):
         ap.error(str(e))
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    jobs = run_jobs(args.out, scale, args.jobs, progress=not args.no_progress)
+    cache = compile_cache_dir(args.out, not args.no_compile_cache)
+    jobs = run_jobs(args.out, scale, args.jobs, progress=not args.no_progress,
+                    compile_cache=cache)
     wall = time.perf_counter() - t0
     settings = dict(command="python -m experiments.reproduce " + " ".join(
                         sys.argv[1:] if argv is None else argv),

@@ -160,7 +160,13 @@ def train(cfg: TrainConfig, dirs: list[Path], resume: bool = False, progress: bo
             _sync_metrics(d, int(sharding.fetch(carry.n_completed)), cfg.episodes)
         carries.append(carry)
     carry = _stack(carries) if vmapped else carries[0]
-    carry = sharding.put(carry, layout.carry_shardings(carry))
+    shardings = layout.carry_shardings(carry)
+    if shardings is None and jax.process_count() == 1:
+        # committed to the default device, as a restored carry and every chunk's output are:
+        # a fresh and a resumed run then call the chunk with the same argument placement
+        # and share its compiled program (also through the persistent compilation cache)
+        shardings = jax.devices()[0] if devices is None else devices[0]
+    carry = sharding.put(carry, shardings)
     chunk = training.make_chunk_fn(cfg, env, n_seeds if vmapped else None, layout)
 
     done = lambda: np.atleast_1d(sharding.fetch(carry.n_completed))

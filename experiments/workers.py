@@ -12,7 +12,7 @@ import importlib
 import io
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import Callable, Sequence
+from typing import Callable, Optional, Sequence
 
 from tqdm import tqdm
 
@@ -30,14 +30,23 @@ def run_module(args: list[str]) -> None:
         raise RuntimeError(f"python -m {' '.join(args)} failed ({rc})")
 
 
+def _init_worker(compile_cache: Optional[str]) -> None:
+    if compile_cache is not None:
+        import jax
+        jax.config.update("jax_compilation_cache_dir", compile_cache)
+
+
 def run_pool(work: Sequence[tuple[Callable, tuple]], jobs: int, desc: str,
-             progress: bool = True) -> list[dict]:
+             progress: bool = True, compile_cache: Optional[str] = None) -> list[dict]:
     """``fn(*args)`` for every (fn, args) of ``work`` (picklable, module-level fns returning
     dicts with a "job" name), ``jobs`` at a time in the given order; results in completion
-    order, with a tqdm bar over the jobs."""
+    order, with a tqdm bar over the jobs. ``compile_cache``: a folder for JAX's persistent
+    compilation cache in the workers (compiled programs shared between them and with later
+    pools that use the same folder; None: JAX's own setting)."""
     done = []
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(jobs, mp_context=ctx) as pool, tqdm(
+    with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker,
+                             initargs=(compile_cache,)) as pool, tqdm(
             total=len(work), desc=desc, disable=not progress) as bar:
         futures = [pool.submit(fn, *args) for fn, args in work]
         for fut in as_completed(futures):

@@ -267,6 +267,27 @@ def test_reproduce_analysis_writes_figures_stats_report(run4, tmp_path):
     assert "## The agents side by side" in report and "| mass | belief |" in report
 
 
+def test_reproduce_compile_cache_folder(tmp_path, monkeypatch):
+    """reproduce's workers keep compiled programs in DIR/jax_cache unless told not to or
+    JAX_COMPILATION_CACHE_DIR is set (then JAX uses that itself); the worker initializer
+    points JAX at the folder."""
+    from experiments import workers
+
+    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
+    assert reproduce.compile_cache_dir(tmp_path) == str((tmp_path / "jax_cache").absolute())
+    assert reproduce.compile_cache_dir(tmp_path, enabled=False) is None
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path / "mine"))
+    assert reproduce.compile_cache_dir(tmp_path) is None
+    before = jax.config.jax_compilation_cache_dir
+    try:
+        workers._init_worker(str(tmp_path / "c"))
+        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "c")
+        workers._init_worker(None)  # None: JAX's own setting stays
+        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "c")
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)
+
+
 @pytest.mark.slow
 def test_reproduce_end_to_end_tiny(tmp_path):
     """The whole pipeline at tiny settings; a second run reuses everything (nothing retrained)."""
