@@ -62,7 +62,8 @@ def play(env, policy: Policy, key: jax.Array, conditions) -> dict:
     when the action controls no puck; the paper's "distance to the closest object").
     """
     conditions = check_conditions(env, conditions)
-    out = _play_fn(env, policy.act)(policy.params, key, jnp.asarray(conditions, jnp.int32))
+    out = _play_fn(env, policy.act)(policy.params, key, jnp.asarray(conditions, jnp.int32),
+                                    env.target_index)
     return {k: np.asarray(v) for k, v in out.items()}
 
 
@@ -80,9 +81,12 @@ def check_conditions(env, conditions) -> np.ndarray:
 @functools.lru_cache(maxsize=32)
 def _play_fn(env, act):
     @jax.jit
-    def run(params, key, conditions):
+    def run(params, key, conditions, target_index):
+        # the target index is an argument: both tasks play one program (a policy that reads
+        # no target itself, e.g. a network or random, compiles once for mass and force)
+        env_t = env.with_target_index(target_index)
         n = conditions.shape[0]
-        state = jax.vmap(env.reset_to)(conditions)
+        state = jax.vmap(env_t.reset_to)(conditions)
         z_i = jnp.zeros((n, MAX_ACTIONS), jnp.int32)
         z_f = jnp.zeros((n, MAX_ACTIONS), jnp.float32)
         init = (state, key, jnp.zeros((), jnp.int32), jnp.zeros((n,), bool), z_i, z_f, z_f,
@@ -95,7 +99,7 @@ def _play_fn(env, act):
             state, key, t, ended, acts, tgt, mis, done_step, near0, near1 = c
             key, k = jax.random.split(key)
             a = act(params, k, state)
-            nxt = jax.vmap(env.step)(state, a)
+            nxt = jax.vmap(env_t.step)(state, a)
             live = ~ended
             obj = action_object(a)
             near0 = near0.at[:, t].set(nearest_distance(state.pipeline_state.world.pos, obj))
@@ -109,7 +113,7 @@ def _play_fn(env, act):
 
         out = jax.lax.while_loop(cond, body, init)
         acts, tgt, mis, done_step, near0, near1 = out[4:]
-        solved = jnp.sum(tgt, axis=1) >= jnp.float32(env.done_threshold)
+        solved = jnp.sum(tgt, axis=1) >= env_t.task_threshold()
         return dict(actions=acts, target_bits=tgt, mismatched_bits=mis, done_step=done_step,
                     solved=solved, nearest_start=near0, nearest_end=near1)
 

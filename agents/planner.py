@@ -86,6 +86,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import NamedTuple
 
 import chex
 import jax
@@ -169,8 +170,16 @@ def candidate_actions(cfg: PlannerConfig, key):
         jnp.int32)
 
 
-def _entropy_now(belief: O.ObserverState, target: str):
-    return belief.mass_entropy if target == "mass" else belief.force_entropy
+def _by_target(target, mass, force):
+    """``mass`` or ``force`` by ``target``: "mass" / "force" (static), or a bool array (True:
+    force; traced, so that one compiled planner serves both tasks)."""
+    if isinstance(target, str):
+        return mass if target == "mass" else force
+    return jnp.where(target, force, mass)
+
+
+def _entropy_now(belief: O.ObserverState, target):
+    return _by_target(target, belief.mass_entropy, belief.force_entropy)
 
 
 def _pair_gains(cfg_world, cfg_obs, space: O.SpaceArrays, target, belief, world, cursor,
@@ -179,13 +188,15 @@ def _pair_gains(cfg_world, cfg_obs, space: O.SpaceArrays, target, belief, world,
     ``mesh``: each of its devices scores C / d of the candidates (``shard_map``: the physics'
     batch-wide predicates and compaction stay on the device)."""
     if mesh is not None and actions.shape[0] % mesh.devices.size == 0:
-        local = lambda sp, b, w, c, a, t: _pair_gains(cfg_world, cfg_obs, sp, target, b, w, c,
-                                                      a, t)
+        static = target if isinstance(target, str) else None  # a traced target goes in whole
+        local = lambda sp, b, w, c, a, t, tg: _pair_gains(cfg_world, cfg_obs, sp,
+                                                          static or tg, b, w, c, a, t)
         split, whole = P(sharding.AXIS), P()
         return jax.shard_map(local, mesh=mesh, in_specs=(whole, whole, whole, whole, split,
-                                                          whole),
-                             out_specs=split, check_vma=False)(space, belief, world, cursor,
-                                                               actions, truths)
+                                                          whole, whole),
+                             out_specs=split, check_vma=False)(
+            space, belief, world, cursor, actions, truths,
+            jnp.zeros((), bool) if static else target)
     obj, path = jax.vmap(lambda a: decode_action(a, cursor, cfg_obs.n_frames))(actions)
     true_m = space.masses[truths][None]  # [1, K, 4]
     true_f = space.forces[truths][None]  # [1, K, 4, 4]
@@ -196,7 +207,10 @@ def _pair_gains(cfg_world, cfg_obs, space: O.SpaceArrays, target, belief, world,
         space.masses, space.forces, belief.log_posterior)  # [C, K, H]
     new_lp = O.update_posterior(belief.log_posterior, log_lik)
     log_mass, log_force = O.marginals(new_lp, space.n_masses, space.n_forces)
-    after = O.entropy_bits(log_mass if target == "mass" else log_force)  # [C, K]
+    if isinstance(target, str):  # static: only the target's entropy
+        after = O.entropy_bits(log_mass if target == "mass" else log_force)  # [C, K]
+    else:
+        after = _by_target(target, O.entropy_bits(log_mass), O.entropy_bits(log_force))
     return _entropy_now(belief, target) - after
 
 
@@ -207,14 +221,16 @@ def expected_gains(cfg: PlannerConfig, cfg_world: WorldConfig, cfg_obs: O.Observ
 
     belief: ObserverState [H]; world: PuckState [4, 2] (impulses used if present); cursor
     float32 [2]; actions int32 [C] (C a multiple of cfg.chunk if set); key: PRNG key (truth
-    selection). Configs and target ("mass" / "force") are static. mesh: a 1-D
+    selection). Configs are static; target is "mass" / "force" (static) or a bool [] (True:
+    force; traced, :class:`PlannerParams`). mesh: a 1-D
     ``physim.parallel.world_mesh`` to split the candidates of each physics call over (None:
     one device; ignored where its size does not divide them).
 
     Returns dict: gain float32 [C] (expected entropy drop of the target marginal, bits),
     pair_gain float32 [C, K] (the drop under each truth), truths int32 [K], weights float32 [K].
     """
-    O.check_target(target)
+    if isinstance(target, str):
+        O.check_target(target)
     cfg.check_space(space.size)
     chex.assert_shape(belief.log_posterior, (space.size,))
     chex.assert_shape(world.pos, (N_PUCKS, 2))
@@ -253,11 +269,20 @@ def plan(cfg: PlannerConfig, cfg_world: WorldConfig, cfg_obs: O.ObserverConfig,
                 gain=out["gain"], truths=out["truths"], weights=out["weights"])
 
 
+class PlannerParams(NamedTuple):
+    """The planner policy's ``params``: the hypothesis arrays and its target (bool []: True
+    for force), traced, so that its compiled program is the same for both tasks."""
+
+    space: O.SpaceArrays
+    force: jax.Array
+
+
 @functools.lru_cache(maxsize=32)
-def _eig_act(cfg: PlannerConfig, cfg_world, cfg_obs, target, skip_done: bool, mesh=None):
-    def act(space, key, state):
+def _eig_act(cfg: PlannerConfig, cfg_world, cfg_obs, skip_done: bool, mesh=None):
+    def act(params: PlannerParams, key, state):
         """Games one after another (lax.map), each skipped (action 0) once ``state.done``:
         finished games cost nothing while the others play on."""
+        space, target = params
         ep = state.pipeline_state
         n = ep.cursor.shape[0]
         chex.assert_shape(ep.belief.log_posterior, (n, space.size))
@@ -288,7 +313,7 @@ def eig_policy(env, top_k: int = 4, n_candidates: int = 16, truths: str = "top",
     done (``state.done``) are skipped by a ``lax.cond`` (action 0, which
     ``agents.evaluation.play`` does not record), so finished games cost nothing; without it
     the scorer is vmapped over all games (one flat physics batch, done games included).
-    params are the hypothesis arrays. ``devices``: split each physics call's candidates
+    params: :class:`PlannerParams` (the hypothesis arrays and the env's target). ``devices``: split each physics call's candidates
     over them (default: all local devices; the rule is :func:`agents.sharding.planner_mesh`;
     pass one device for the plain program).
     ValueError for bad settings (e.g. top_k > H).
@@ -298,8 +323,8 @@ def eig_policy(env, top_k: int = 4, n_candidates: int = 16, truths: str = "top",
     cfg.check_space(space.size)
     # PhysimEnv keeps its configs private; the planner must simulate exactly as it does
     mesh = sharding.planner_mesh(cfg.chunk or cfg.n_candidates, devices)
-    return Policy(_eig_act(cfg, env.cfg_world, env.cfg_obs, env.target, bool(skip_done),
-                           mesh), space)
+    return Policy(_eig_act(cfg, env.cfg_world, env.cfg_obs, bool(skip_done), mesh),
+                  PlannerParams(space, jnp.asarray(env.target == "force")))
 
 
 # --- measuring the approximation against the exact planner -----------------------------------

@@ -199,11 +199,13 @@ def run_chunk(cfg, env, carry: Carry, target, layout: Layout = Layout()) -> tupl
 
 
 def make_chunk_fn(cfg, env, n_seeds: Optional[int] = None, layout: Optional[Layout] = None):
-    """jit(run_chunk) for this config and environment; ``n_seeds``: vmapped over stacked
-    carries (seed axis first) with one shared target; ``layout``: the carry's device layout
+    """jit(run_chunk) for this config and environment, called as ``fn(carry, target)``
+    (``fn.lower(carry, target)`` lowers it);
+    ``n_seeds``: vmapped over stacked carries (seed axis first) with one shared target;
+    ``layout``: the carry's device layout
     (:func:`agents.sharding.training_layout`; default one device). Cached: the seed and the
     episode count do not enter the program, so runs that differ only in those share one
-    compile."""
+    compile, and so do the two tasks (the env's target index is an argument of the program)."""
     layout = Layout(vmapped=n_seeds is not None) if layout is None else layout
     if layout.vmapped != (n_seeds is not None):
         raise ValueError("layout.vmapped must match n_seeds")
@@ -212,15 +214,23 @@ def make_chunk_fn(cfg, env, n_seeds: Optional[int] = None, layout: Optional[Layo
 
 @functools.lru_cache(maxsize=16)
 def _chunk_fn(cfg, env, n_seeds, layout):
-    fn = lambda carry, target: run_chunk(cfg, env, carry, target, layout)
+    # the env's target index is an argument, not a constant: the mass and the force task
+    # compile the same program (one compile between them through the persistent cache)
+    fn = lambda carry, args: run_chunk(cfg, env.with_target_index(args[1]), carry, args[0],
+                                       layout)
     if n_seeds is not None:
         fn = layout.map_seeds(fn)
     if layout.mesh is None:
-        return jax.jit(fn)
-    shapes = carry_shapes(cfg, env)
-    if n_seeds is not None:
-        shapes = jax.tree.map(lambda s: jax.ShapeDtypeStruct((n_seeds,) + s.shape, s.dtype),
-                              shapes)
-    carry_sh = layout.carry_shardings(shapes)
-    rep = layout.replicated()  # records come back whole, on every device
-    return jax.jit(fn, in_shardings=(carry_sh, rep), out_shardings=(carry_sh, rep))
+        jitted = jax.jit(fn)
+    else:
+        shapes = carry_shapes(cfg, env)
+        if n_seeds is not None:
+            shapes = jax.tree.map(
+                lambda s: jax.ShapeDtypeStruct((n_seeds,) + s.shape, s.dtype), shapes)
+        carry_sh = layout.carry_shardings(shapes)
+        rep = layout.replicated()  # records come back whole, on every device
+        jitted = jax.jit(fn, in_shardings=(carry_sh, rep), out_shardings=(carry_sh, rep))
+    index = env.target_index
+    call = lambda carry, target: jitted(carry, (target, index))
+    call.lower = lambda carry, target: jitted.lower(carry, (target, index))
+    return call

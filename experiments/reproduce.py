@@ -212,16 +212,28 @@ def compile_cache_dir(out: Path, enabled: bool = True) -> Optional[str]:
     return str((out / "jax_cache").absolute())
 
 
+def staggered(names: tuple[str, ...]) -> list[tuple[str, str]]:
+    """(task, name) jobs, each name's force job two places after its mass job: m1 mass, m2
+    mass, m1 force, m3 mass, m2 force, ... Both tasks of a model compile one program, so with
+    two workers its force job starts once the mass job has compiled it (a job later, never
+    beside it) and loads it from the persistent cache."""
+    out = []
+    for i, name in enumerate(names):
+        out.append((TARGETS[0], name))
+        if i:
+            out.append((TARGETS[1], names[i - 1]))
+    return out + [(TARGETS[1], names[-1])] if names else out
+
+
 def run_jobs(out: Path, scale: Scale, jobs: int, progress: bool = True,
              compile_cache: Optional[str] = None) -> list[dict]:
     """Every training and baseline job, longest first, in ``jobs`` worker processes (spawned:
     jax must not be forked; one training process keeps about one core busy), with
     ``compile_cache`` as their persistent compilation cache (:func:`compile_cache_dir`)."""
     order = (("belief",) if scale.belief else ()) + ("rqn", "mlp", "mlp_target")
-    work = [(train_job, t, m) for m in order for t in TARGETS]
-    if scale.planner:
-        work += [(baseline_job, t, "eig") for t in TARGETS]
-    work += [(baseline_job, t, "random") for t in TARGETS]
+    work = [(train_job, t, m) for t, m in staggered(order)]
+    work += [(baseline_job, t, p) for t, p in
+             staggered((("eig",) if scale.planner else ()) + ("random",))]
     if scale.belief and scale.planner and scale.decision_cost:
         work += [(cost_job, t, None) for t in TARGETS]
     return run_pool([(fn, (out, scale, t, x)) for fn, t, x in work], jobs, "reproduce",

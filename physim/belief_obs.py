@@ -87,11 +87,13 @@ def belief_size(n_masses: int, n_forces: int) -> int:
         N_PUCKS + n_pairs)
 
 
-def belief_features(target: str, log_posterior, n_masses: int, n_forces: int, mass_ind,
+def belief_features(target, log_posterior, n_masses: int, n_forces: int, mass_ind,
                     force_ind, n_actions, cursor, pos, vel):
     """The belief summary (module docstring) of one or many episodes.
 
-    log_posterior float32 [..., H]; mass_ind [M, 12], force_ind [F, 18] (factor_indicators);
+    target: "mass" or "force", or a bool array (True: force) that broadcasts against the
+    batch (``PhysimEnv`` passes its target index this way, so that one compiled program
+    serves both tasks); log_posterior float32 [..., H]; mass_ind [M, 12], force_ind [F, 18] (factor_indicators);
     n_actions int [...]; cursor [..., 2]; pos, vel [..., 4, 2] (the true world now).
     Returns float32 [..., D_b].
     """
@@ -103,10 +105,13 @@ def belief_features(target: str, log_posterior, n_masses: int, n_forces: int, ma
     f_force = p_force @ jnp.asarray(force_ind)   # [..., 18]
     s_mass = jnp.minimum(p_mass * n_masses, MARGINAL_CLIP)
     s_force = jnp.minimum(p_force * n_forces, MARGINAL_CLIP)
-    if target == "mass":
-        blocks = [s_mass, s_force, h_mass[..., None], h_force[..., None], f_mass, f_force]
-    else:
-        blocks = [s_force, s_mass, h_force[..., None], h_mass[..., None], f_force, f_mass]
+    mass_first = [s_mass, s_force, h_mass[..., None], h_force[..., None], f_mass, f_force]
+    force_first = [s_force, s_mass, h_force[..., None], h_mass[..., None], f_force, f_mass]
+    if isinstance(target, str):
+        blocks = [_concat(mass_first if target == "mass" else force_first)]
+    else:  # a (traced) bool: both orders have D_b - 41 entries; pick one
+        blocks = [jnp.where(jnp.asarray(target)[..., None], _concat(force_first),
+                            _concat(mass_first))]
     scale_xy = jnp.asarray([3.0, 2.0], jnp.float32)
     batch = pos.shape[:-2]
     world = jnp.concatenate([pos / scale_xy - 1.0, vel / 5.0], axis=-1).reshape(
@@ -123,4 +128,8 @@ def belief_features(target: str, log_posterior, n_masses: int, n_forces: int, ma
     unknown = [factor_entropy(f_mass, N_PUCKS), factor_entropy(f_force, len(FORCE_PAIRS))]
     blocks += [jnp.asarray(n_actions, jnp.float32)[..., None] / MAX_ACTIONS_SCALE,
                cursor / scale_xy - 1.0, world, rel, *unknown]
+    return _concat(blocks)
+
+
+def _concat(blocks):
     return jnp.concatenate([jnp.asarray(b, jnp.float32) for b in blocks], axis=-1)

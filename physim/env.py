@@ -40,12 +40,22 @@ checked: it is clipped into 0..644. An action of shape [645] (one-hot or logits,
 "action vector") is taken as its argmax. Steps after ``done`` are not blocked (brax
 convention: the wrappers reset); they keep observing and counting.
 
+The target as data. Which marginal is the reward (and the belief summary's order and the
+stopping threshold) is read in compiled code from ``env.target_index`` (0 mass, 1 force, the
+order of :data:`physim.observer.TARGETS`), a value rather than a Python branch, as gymnax
+passes ``EnvParams``. ``env.with_target_index(i)`` returns the same environment reading its
+target from ``i``, which may be traced: a program jitted with the index as an argument is
+then one program for both tasks (the same HLO, so JAX's persistent compilation cache hands
+the one a mass job compiled to a force job). Outside such a program nothing changes: the
+target is the one the env was made with, and ``env.target`` names it.
+
 Registered as ``"physim_mass"`` and ``"physim_force"``: ``brax.envs.get_environment("physim_mass",
 split="test", condition=0)``.
 """
 
 from __future__ import annotations
 
+import copy
 import functools
 from typing import Optional
 
@@ -158,7 +168,6 @@ class PhysimEnv(Env):
                  observation: str = "frames"):
         self._target = O.check_target(target)
         self._observation = belief_obs.check_observation(observation)
-        self._other = "force" if target == "mass" else "mass"
         if conditions is None and split not in SPLITS:
             raise ValueError(f"unknown split {split!r}: expected one of {SPLITS}")
         self._cfg_world = WorldConfig() if cfg_world is None else cfg_world
@@ -204,6 +213,9 @@ class PhysimEnv(Env):
         self._forces = jnp.asarray(conditions.forces)
         self._h0 = O.initial_entropy(space, target)
         self._threshold = DONE_FRACTION * self._h0
+        # both tasks' thresholds, picked by the target index in compiled code
+        self._thresholds = tuple(DONE_FRACTION * O.initial_entropy(space, t) for t in O.TARGETS)
+        self._target_index = np.int32(O.TARGETS.index(target))
         self._table: Optional[ResetTable] = None
         self._mass_ind, self._force_ind = belief_obs.factor_indicators(space)
 
@@ -245,6 +257,45 @@ class PhysimEnv(Env):
     @property
     def target(self) -> str:
         return self._target
+
+    @property
+    def target_index(self) -> np.int32:
+        """0 (mass) or 1 (force): the target as a value (module docstring)."""
+        return np.int32(O.TARGETS.index(self._target))
+
+    def with_target_index(self, index) -> "PhysimEnv":
+        """This environment with its compiled code reading the target from ``index`` (int32 [],
+        0 mass or 1 force; typically a tracer: an argument of a jitted program, which is then
+        the same program for both tasks). Host-side settings (``target``, ``done_threshold``,
+        ``initial_entropy``) still describe the env's own target; compiled code reads
+        :meth:`task_threshold`. The reset table is shared, not recomputed. A concrete index
+        other than 0 or 1 raises ValueError (a traced one cannot be checked)."""
+        if not isinstance(index, jax.core.Tracer):
+            arr = np.asarray(index)
+            if arr.shape != () or not np.issubdtype(arr.dtype, np.integer) or int(arr) not in (
+                    0, 1):
+                raise ValueError(f"target index must be 0 (mass) or 1 (force), got {index!r}")
+            index = np.int32(arr)
+        self._reset_table()
+        env = copy.copy(self)
+        env._target_index = index
+        return env
+
+    def _is_force(self):
+        """bool []: whether the (possibly traced) target index says force."""
+        return jnp.asarray(self._target_index, jnp.int32) == 1
+
+    def task_threshold(self):
+        """float32 []: the done threshold of the (possibly traced) target index."""
+        return jnp.where(self._is_force(), jnp.float32(self._thresholds[1]),
+                         jnp.float32(self._thresholds[0]))
+
+    def task_rewards(self, info: dict):
+        """(target reward, mismatched reward) of an observed action's ``info`` (the
+        observer's ``reward_mass`` / ``reward_force``), by the target index."""
+        force = self._is_force()
+        return (jnp.where(force, info["reward_force"], info["reward_mass"]),
+                jnp.where(force, info["reward_mass"], info["reward_force"]))
 
     @property
     def cfg_world(self) -> WorldConfig:
@@ -290,7 +341,7 @@ class PhysimEnv(Env):
         """The belief summary of episode state(s) ``ep`` [...]: float32 [..., D_b] (the part of
         ``obs`` after the frames with ``observation="frames+belief"``)."""
         return belief_obs.belief_features(
-            self._target, ep.belief.log_posterior, self._space.n_masses, self._space.n_forces,
+            self._is_force(), ep.belief.log_posterior, self._space.n_masses, self._space.n_forces,
             self._mass_ind, self._force_ind, ep.n_actions, ep.cursor, ep.world.pos,
             ep.world.vel)
 
@@ -380,13 +431,14 @@ class PhysimEnv(Env):
             self._cfg_world, self._cfg_obs, self._arrays, ep.belief, ep.world, ep.true_masses,
             ep.true_forces, obj, path, key, n_truths)
         out = self._advance(state, path, belief, world, info)
-        return (out, info[f"expected_reward_{self._target}"].astype(jnp.float32),
-                info[f"expected_reward_{self._other}"].astype(jnp.float32))
+        expected = self.task_rewards(dict(reward_mass=info["expected_reward_mass"],
+                                          reward_force=info["expected_reward_force"]))
+        return out, expected[0].astype(jnp.float32), expected[1].astype(jnp.float32)
 
     def _advance(self, state: State, path, belief, world, info) -> State:
         """The new State after an observed action (``step``'s bookkeeping)."""
         ep: EpisodeState = state.pipeline_state
-        reward, mismatched = O.target_rewards(info, self._target)
+        reward, mismatched = self.task_rewards(info)
         reward = reward.astype(jnp.float32)
         mismatched = mismatched.astype(jnp.float32)
         n_actions = ep.n_actions + 1
@@ -394,7 +446,7 @@ class PhysimEnv(Env):
                         frames=ep.frames + self._cfg_obs.n_frames, n_actions=n_actions,
                         cum_reward=ep.cum_reward + reward,
                         cum_mismatched=ep.cum_mismatched + mismatched)
-        done = (ep.cum_reward >= jnp.float32(self._threshold)) | (n_actions >= MAX_ACTIONS)
+        done = (ep.cum_reward >= self.task_threshold()) | (n_actions >= MAX_ACTIONS)
         observation = info["observation"]
         new_info = dict(state.info)
         new_info.update(_info(ep, observation))

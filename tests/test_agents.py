@@ -194,3 +194,25 @@ def test_nearest_distance_to_the_controlled_puck():
     # puck 1's nearest is puck 3 (1 m); puck 4's is puck 2 (sqrt(4 + 16)); no puck: NaN
     np.testing.assert_allclose(d[:2], [1.0, np.sqrt(20.0)], rtol=1e-6)
     assert np.isnan(d[2])
+
+
+def test_both_tasks_lower_to_one_chunk_and_one_play_program():
+    """The task is an argument of the training chunk and of the evaluation program, not a
+    constant: a mass and a force run lower to the same program text, so a force job loads
+    what a mass job compiled from JAX's persistent cache (experiments.reproduce)."""
+    from agents import evaluation
+
+    text = {}
+    for task in ("mass", "force"):
+        cfg = make_config("fast", task=task, n_envs=2, batch_size=4, replay_capacity=64,
+                          **TINY)
+        env = make_env(cfg)
+        carry = training.init_carry(cfg, env, jax.random.PRNGKey(0))
+        chunk = training.make_chunk_fn(cfg, env).lower(carry, np.int32(1)).as_text()
+        test_env = make_env(cfg, "test")
+        play = evaluation._play_fn(test_env, evaluation.random_policy().act).lower(
+            None, jax.random.PRNGKey(0), jnp.arange(3, dtype=jnp.int32),
+            test_env.target_index).as_text()
+        text[task] = (chunk, play)
+    assert text["mass"][0] == text["force"][0]
+    assert text["mass"][1] == text["force"][1]

@@ -225,3 +225,38 @@ def test_reference_space_random_episode():
                                1.0, atol=1e-5)
     np.testing.assert_array_equal(state.info["true_masses"],
                                   env.space.masses[TEST.mass_index[0]])
+
+
+def test_target_index_is_an_argument_one_program_for_both_tasks():
+    """``with_target_index(i)`` with a traced ``i``: the mass env then steps as the force env
+    does for i = 1 (reward, mismatched bits, belief summary order, stopping threshold), and
+    the program it lowers to is the same text for a mass and a force env (so JAX's
+    persistent cache compiles it once for both tasks). 2 x 4 hypotheses: the two tasks'
+    thresholds and belief layouts differ."""
+    space = small_space(2, 4, seed=0)
+    conds = make_condition_set(TEST.pos[:2], TEST.vel[:2], [0, 1], [1, 3], space)
+    envs = {t: PhysimEnv(t, space=space, conditions=conds, condition=0,
+                         observation="frames+belief") for t in O.TARGETS}
+    assert [int(envs[t].target_index) for t in O.TARGETS] == [0, 1]
+    assert envs["mass"].done_threshold != envs["force"].done_threshold
+    s0 = envs["mass"].reset_to(0)
+    shared = {t: jax.jit(lambda s, a, i, e=e: e.with_target_index(i).step(s, a))
+              for t, e in envs.items()}
+    a = jnp.int32(618)
+    for i, t in enumerate(O.TARGETS):
+        got = shared["mass"](s0, a, np.int32(i))
+        want = jax.jit(envs[t].step)(envs[t].reset_to(0), a)
+        np.testing.assert_allclose(got.reward, want.reward, atol=1e-6)
+        np.testing.assert_allclose(got.metrics["mismatched_bits"],
+                                   want.metrics["mismatched_bits"], atol=1e-6)
+        np.testing.assert_allclose(got.obs, want.obs, atol=1e-6)
+        assert float(envs["mass"].with_target_index(np.int32(i)).task_threshold()) == \
+            pytest.approx(envs[t].done_threshold)
+    # the reward differs between the two indices (else the test shows nothing)
+    assert float(shared["mass"](s0, a, np.int32(0)).reward) != \
+        float(shared["mass"](s0, a, np.int32(1)).reward)
+    for bad in (2, -1, "force", np.zeros(2, np.int32)):
+        with pytest.raises((ValueError, TypeError)):
+            envs["mass"].with_target_index(bad)
+    text = {t: shared[t].lower(s0, a, np.int32(0)).as_text() for t in O.TARGETS}
+    assert text["mass"] == text["force"]

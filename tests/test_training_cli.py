@@ -288,6 +288,17 @@ def test_reproduce_compile_cache_folder(tmp_path, monkeypatch):
         jax.config.update("jax_compilation_cache_dir", before)
 
 
+def test_reproduce_staggers_each_models_two_tasks():
+    """Every (task, model) job once; a model's force job comes two places after its mass
+    job, so with two workers it never starts beside it (it loads the shared program)."""
+    names = ("belief", "rqn", "mlp", "mlp_target")
+    jobs = reproduce.staggered(names)
+    assert sorted(jobs) == sorted((t, m) for t in ("mass", "force") for m in names)
+    for m in names:
+        assert jobs.index(("force", m)) - jobs.index(("mass", m)) >= 2
+    assert reproduce.staggered(("random",)) == [("mass", "random"), ("force", "random")]
+
+
 @pytest.mark.slow
 def test_reproduce_end_to_end_tiny(tmp_path):
     """The whole pipeline at tiny settings; a second run reuses everything (nothing retrained)."""
