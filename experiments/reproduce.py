@@ -225,19 +225,32 @@ def staggered(names: tuple[str, ...]) -> list[tuple[str, str]]:
     return out + [(TARGETS[1], names[-1])] if names else out
 
 
-def run_jobs(out: Path, scale: Scale, jobs: int, progress: bool = True,
-             compile_cache: Optional[str] = None) -> list[dict]:
-    """Every training and baseline job, longest first, in ``jobs`` worker processes (spawned:
-    jax must not be forked; one training process keeps about one core busy), with
-    ``compile_cache`` as their persistent compilation cache (:func:`compile_cache_dir`)."""
+def job_order(out: Path, scale: Scale) -> list[tuple]:
+    """The jobs of a call, in the order they start: (job function, task, model or policy).
+    Training first, longest first (the belief agent, then the paper's models), each model's
+    two tasks :func:`staggered`; models already trained on both tasks go before the rest
+    (their jobs only evaluate, if that: a job that ends at once would otherwise start a
+    model's force job beside its mass job); then the baselines and the decision cost."""
     order = (("belief",) if scale.belief else ()) + ("rqn", "mlp", "mlp_target")
-    work = [(train_job, t, m) for t, m in staggered(order)]
+    done = tuple(m for m in order if not scale.train or all(
+        _n_rows(d / "metrics.jsonl") >= scale.episodes_of(m)
+        for t in TARGETS for d in seed_dirs(out, t, m, scale.seeds)))
+    work = [(train_job, t, m) for t, m in
+            staggered(done) + staggered(tuple(m for m in order if m not in done))]
     work += [(baseline_job, t, p) for t, p in
              staggered((("eig",) if scale.planner else ()) + ("random",))]
     if scale.belief and scale.planner and scale.decision_cost:
         work += [(cost_job, t, None) for t in TARGETS]
-    return run_pool([(fn, (out, scale, t, x)) for fn, t, x in work], jobs, "reproduce",
-                    progress, compile_cache)
+    return work
+
+
+def run_jobs(out: Path, scale: Scale, jobs: int, progress: bool = True,
+             compile_cache: Optional[str] = None) -> list[dict]:
+    """Every job of :func:`job_order` in ``jobs`` worker processes (spawned: jax must not be
+    forked; one training process keeps about one core busy), with ``compile_cache`` as their
+    persistent compilation cache (:func:`compile_cache_dir`)."""
+    return run_pool([(fn, (out, scale, t, x)) for fn, t, x in job_order(out, scale)], jobs,
+                    "reproduce", progress, compile_cache)
 
 
 def load_records(out: Path, scale: Scale) -> tuple[dict, dict]:

@@ -299,6 +299,23 @@ def test_reproduce_staggers_each_models_two_tasks():
     assert reproduce.staggered(("random",)) == [("mass", "random"), ("force", "random")]
 
 
+def test_reproduce_runs_trained_models_first(tmp_path):
+    """A model already trained on both tasks (its metrics rows all there) goes first, so
+    that its quick jobs do not start another model's force job beside its mass job."""
+    scale = reproduce.SCALES["full"]
+    for t in ("mass", "force"):
+        for d in reproduce.seed_dirs(tmp_path, t, "rqn", scale.seeds):
+            d.mkdir(parents=True)
+            (d / "metrics.jsonl").write_text("{}\n" * scale.episodes)
+    trained = [(t, m) for fn, t, m in reproduce.job_order(tmp_path, scale)
+               if fn is reproduce.train_job]
+    assert trained[:2] == [("mass", "rqn"), ("force", "rqn")]
+    assert trained[2:] == reproduce.staggered(("belief", "mlp", "mlp_target"))
+    fresh = [(t, m) for fn, t, m in reproduce.job_order(tmp_path / "empty", scale)
+             if fn is reproduce.train_job]
+    assert fresh == reproduce.staggered(("belief", "rqn", "mlp", "mlp_target"))
+
+
 @pytest.mark.slow
 def test_reproduce_end_to_end_tiny(tmp_path):
     """The whole pipeline at tiny settings; a second run reuses everything (nothing retrained)."""
