@@ -76,9 +76,19 @@ def td_loss(cfg, params, boot_params, apply_fn, batch: Transitions) -> jax.Array
     return jnp.mean(jnp.square(target - q_sa))
 
 
-def update(cfg, ts: QTrainState, batch: Transitions) -> tuple[QTrainState, jax.Array]:
-    """One Adam step on ``batch``; returns (new state, the loss before the step)."""
-    boot = jax.lax.stop_gradient(bootstrap_params(cfg, ts))
+def update(cfg, ts: QTrainState, batch: Transitions,
+           online_boot=None) -> tuple[QTrainState, jax.Array]:
+    """One Adam step on ``batch``; returns (new state, the loss before the step).
+    ``online_boot``: None (the model decides, :func:`bootstrap_params`) or a bool [],
+    possibly traced: bootstrap from the online parameters where it holds, else from the
+    target copy (the same values as the static choice; the plain MLP and MLP + target then
+    compile one training program)."""
+    if online_boot is None:
+        boot = bootstrap_params(cfg, ts)
+    else:
+        boot = jax.tree.map(lambda t, p: jnp.where(online_boot, p, t), ts.target_params,
+                            ts.params)
+    boot = jax.lax.stop_gradient(boot)
     loss, grads = jax.value_and_grad(td_loss, argnums=1)(cfg, ts.params, boot, ts.apply_fn,
                                                          batch)
     return ts.apply_gradients(grads=grads), loss

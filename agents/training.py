@@ -38,6 +38,7 @@ from typing import Optional
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 from physim._brax import State  # brax's, without mujoco's import-time print
 from flax import struct
 
@@ -45,6 +46,7 @@ from agents import dqn, exploration
 from agents.sharding import Layout, abstract
 from agents import replay as rb
 from agents.dqn import QTrainState
+from agents.networks import uses_target_network
 
 RECORD_FIELDS = ("target_bits", "mismatched_bits", "steps", "loss", "epsilon", "condition")
 
@@ -106,10 +108,12 @@ def _empty_records(cfg) -> Records:
                    n=jnp.zeros((), jnp.int32))
 
 
-def _learn(cfg, ts: QTrainState, buf, trans: rb.Transitions, key, layout: Layout = Layout()):
-    """One step's learning; returns (ts, buf, loss float32 [], updated bool [])."""
+def _learn(cfg, ts: QTrainState, buf, trans: rb.Transitions, key, layout: Layout = Layout(),
+           online_boot=None):
+    """One step's learning; returns (ts, buf, loss float32 [], updated bool []).
+    ``online_boot``: as in :func:`agents.dqn.update`."""
     if not cfg.replay:
-        ts, loss = dqn.update(cfg, ts, layout.constrain_batch(trans))
+        ts, loss = dqn.update(cfg, ts, layout.constrain_batch(trans), online_boot)
         return ts, buf, loss, jnp.bool_(True)
     # the step's transitions gathered onto every device: the buffer stays replicated
     buf = rb.add(buf, layout.constrain_replicated(trans))
@@ -117,7 +121,7 @@ def _learn(cfg, ts: QTrainState, buf, trans: rb.Transitions, key, layout: Layout
 
     def one(ts, k):
         batch = layout.constrain_batch(rb.sample(buf, k, cfg.batch_size))
-        return dqn.update(cfg, ts, batch)
+        return dqn.update(cfg, ts, batch, online_boot)
 
     def learn(ts):
         ts, losses = jax.lax.scan(one, ts, jax.random.split(key, cfg.updates_per_step))
@@ -136,8 +140,9 @@ def _select(mask, new, old):
 
 
 def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
-             layout: Layout = Layout()) -> tuple[Carry, Records]:
-    """One environment step of all E episodes, with learning and bookkeeping."""
+             layout: Layout = Layout(), online_boot=None) -> tuple[Carry, Records]:
+    """One environment step of all E episodes, with learning and bookkeeping
+    (``online_boot``: as in :func:`agents.dqn.update`)."""
     if cfg.reward_target == "expected":
         key, k_act, k_learn, k_reset, k_truth = jax.random.split(carry.key, 5)
     else:  # the same four keys as before the option existed: runs stay bit for bit
@@ -155,7 +160,8 @@ def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
         learn_reward = nxt.reward
     trans = rb.Transitions(obs=obs, action=action, reward=learn_reward, next_obs=nxt.obs,
                            done=nxt.done)
-    ts, buf, loss, updated = _learn(cfg, carry.ts, carry.replay, trans, k_learn, layout)
+    ts, buf, loss, updated = _learn(cfg, carry.ts, carry.replay, trans, k_learn, layout,
+                                    online_boot)
     loss_sum = carry.loss_sum + jnp.where(updated, loss, 0.0)
     loss_n = carry.loss_n + updated.astype(jnp.int32)
 
@@ -184,8 +190,10 @@ def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
     return layout.constrain_carry(carry), rec
 
 
-def run_chunk(cfg, env, carry: Carry, target, layout: Layout = Layout()) -> tuple[Carry, Records]:
-    """Step until ``carry.n_completed >= target`` (int32 []); the chunk's records."""
+def run_chunk(cfg, env, carry: Carry, target, layout: Layout = Layout(),
+              online_boot=None) -> tuple[Carry, Records]:
+    """Step until ``carry.n_completed >= target`` (int32 []); the chunk's records
+    (``online_boot``: as in :func:`agents.dqn.update`)."""
     chex.assert_shape(carry.loss_sum, (cfg.n_envs,))
     start = carry.n_completed
 
@@ -193,7 +201,7 @@ def run_chunk(cfg, env, carry: Carry, target, layout: Layout = Layout()) -> tupl
         return c[0].n_completed < target
 
     def body(c):
-        return env_step(cfg, env, c[0], c[1], start, layout)
+        return env_step(cfg, env, c[0], c[1], start, layout, online_boot)
 
     return jax.lax.while_loop(cond, body, (carry, _empty_records(cfg)))
 
@@ -214,10 +222,11 @@ def make_chunk_fn(cfg, env, n_seeds: Optional[int] = None, layout: Optional[Layo
 
 @functools.lru_cache(maxsize=16)
 def _chunk_fn(cfg, env, n_seeds, layout):
-    # the env's target index is an argument, not a constant: the mass and the force task
-    # compile the same program (one compile between them through the persistent cache)
+    # the env's target index and where the TD target bootstraps from are arguments, not
+    # constants: the two tasks, and the plain MLP and MLP + target, compile one program
+    # (one compile between them through the persistent cache)
     fn = lambda carry, args: run_chunk(cfg, env.with_target_index(args[1]), carry, args[0],
-                                       layout)
+                                       layout, args[2])
     if n_seeds is not None:
         fn = layout.map_seeds(fn)
     if layout.mesh is None:
@@ -230,7 +239,8 @@ def _chunk_fn(cfg, env, n_seeds, layout):
         carry_sh = layout.carry_shardings(shapes)
         rep = layout.replicated()  # records come back whole, on every device
         jitted = jax.jit(fn, in_shardings=(carry_sh, rep), out_shardings=(carry_sh, rep))
-    index = env.target_index
-    call = lambda carry, target: jitted(carry, (target, index))
-    call.lower = lambda carry, target: jitted.lower(carry, (target, index))
+    args = lambda target: (target, env.target_index,
+                           np.bool_(not uses_target_network(cfg.model)))
+    call = lambda carry, target: jitted(carry, args(target))
+    call.lower = lambda carry, target: jitted.lower(carry, args(target))
     return call

@@ -198,21 +198,22 @@ def test_nearest_distance_to_the_controlled_puck():
 
 def test_both_tasks_lower_to_one_chunk_and_one_play_program():
     """The task is an argument of the training chunk and of the evaluation program, not a
-    constant: a mass and a force run lower to the same program text, so a force job loads
-    what a mass job compiled from JAX's persistent cache (experiments.reproduce)."""
+    constant, and so is where the TD target bootstraps from: a mass and a force run, and
+    the plain MLP and MLP + target, lower to the same program text, so a later job loads
+    what an earlier one compiled from JAX's persistent cache (experiments.reproduce)."""
     from agents import evaluation
 
-    text = {}
-    for task in ("mass", "force"):
-        cfg = make_config("fast", task=task, n_envs=2, batch_size=4, replay_capacity=64,
-                          **TINY)
+    chunks, plays = {}, {}
+    for task, model in (("mass", "mlp_target"), ("force", "mlp_target"), ("mass", "mlp")):
+        cfg = make_config("fast", task=task, model=model, n_envs=2, batch_size=4,
+                          replay_capacity=64, **TINY)
         env = make_env(cfg)
         carry = training.init_carry(cfg, env, jax.random.PRNGKey(0))
-        chunk = training.make_chunk_fn(cfg, env).lower(carry, np.int32(1)).as_text()
+        chunks[task, model] = training.make_chunk_fn(cfg, env).lower(
+            carry, np.int32(1)).as_text()
         test_env = make_env(cfg, "test")
-        play = evaluation._play_fn(test_env, evaluation.random_policy().act).lower(
+        plays[task, model] = evaluation._play_fn(test_env, evaluation.random_policy().act).lower(
             None, jax.random.PRNGKey(0), jnp.arange(3, dtype=jnp.int32),
             test_env.target_index).as_text()
-        text[task] = (chunk, play)
-    assert text["mass"][0] == text["force"][0]
-    assert text["mass"][1] == text["force"][1]
+    assert len(set(chunks.values())) == 1
+    assert plays["mass", "mlp_target"] == plays["force", "mlp_target"]
