@@ -87,8 +87,10 @@ def _static_tables(n_frames: int):
     a = jnp.arange(N_ACTIONS)
     p = jnp.asarray([0.25, 0.5, 0.75, 1.0], jnp.float32)
     first = jnp.asarray([1.0 / n_frames], jnp.float32)
-    offsets = np.stack([np.asarray(action_offsets(i, p)) for i in range(N_ACTIONS)])
-    first_off = np.stack([np.asarray(action_offsets(i, first))[0] for i in range(N_ACTIONS)])
+    # vmapped over the actions, eagerly: op by op as one action at a time would run (the same
+    # values), but one dispatch per op instead of 645 (31 s -> 4 s on the 2-core CPU)
+    offsets = np.asarray(jax.vmap(lambda i: action_offsets(i, p))(a))
+    first_off = np.asarray(jax.vmap(lambda i: action_offsets(i, first)[0])(a))
     onehot = np.eye(N_OBJECTS, dtype=np.float32)[np.asarray(a) % N_OBJECTS]
     return onehot, offsets.astype(np.float32), first_off.astype(np.float32)
 
@@ -200,8 +202,8 @@ def _sense_offsets(n_frames: int):
     if key not in _TABLES:
         with jax.ensure_compile_time_eval():
             p = jnp.arange(1, _SENSE_POINTS + 1, dtype=jnp.float32) / _SENSE_POINTS
-            _TABLES[key] = np.stack([np.asarray(action_offsets(i, p))
-                                     for i in range(N_ACTIONS)]).astype(np.float32)
+            _TABLES[key] = np.asarray(jax.vmap(lambda i: action_offsets(i, p))(
+                jnp.arange(N_ACTIONS))).astype(np.float32)
     return _TABLES[key]
 
 

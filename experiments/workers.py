@@ -11,6 +11,7 @@ import contextlib
 import importlib
 import io
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Callable, Optional, Sequence
 
@@ -31,9 +32,15 @@ def run_module(args: list[str]) -> None:
 
 
 def _init_worker(compile_cache: Optional[str]) -> None:
+    import jax
     if compile_cache is not None:
-        import jax
         jax.config.update("jax_compilation_cache_dir", compile_cache)
+    if "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ:
+        # every program into the cache, not only those that took a second or more: a job's
+        # set-up (the reset table's eager padding, the vmapped reset, the parameter init)
+        # is a few hundred small compiles, about 5 s per job, each of which the next job
+        # would otherwise compile again
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
 def run_pool(work: Sequence[tuple[Callable, tuple]], jobs: int, desc: str,
@@ -42,7 +49,9 @@ def run_pool(work: Sequence[tuple[Callable, tuple]], jobs: int, desc: str,
     dicts with a "job" name), ``jobs`` at a time in the given order; results in completion
     order, with a tqdm bar over the jobs. ``compile_cache``: a folder for JAX's persistent
     compilation cache in the workers (compiled programs shared between them and with later
-    pools that use the same folder; None: JAX's own setting)."""
+    pools that use the same folder; None: JAX's own setting). The workers cache every
+    program, however quick its compile (unless $JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS
+    says otherwise)."""
     done = []
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker,
