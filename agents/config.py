@@ -76,6 +76,12 @@ class TrainConfig:
     # stopping rule and its records use the realized reward either way
     reward_target: str = "realized"
     expected_truths: int = 8
+    # labelled actions: per episode and step, this many more actions drawn uniformly go into
+    # the replay with their expected reward under the belief (PhysimEnv.expected_reward,
+    # expected_truths truths), none of them taken: contrasts between actions in one state
+    # (what the greedy argmax needs) that the agent's own one action per state does not
+    # give. Each costs one more observer step. Needs gamma = 0 and replay.
+    label_actions: int = 0
     # training start states: 0 = the spec's 60 training conditions; N > 0 = N conditions
     # drawn with the reference recipe from another generator
     # (physim.conditions.draw_conditions), so that a learner cannot fit its first decisions
@@ -122,6 +128,12 @@ class TrainConfig:
         if self.reward_target not in REWARD_TARGETS:
             raise ValueError(f"unknown reward_target {self.reward_target!r}: expected one of "
                              f"{REWARD_TARGETS}")
+        v = self.label_actions
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise ValueError(f"label_actions must be an int >= 0, got {self.label_actions!r}")
+        if self.label_actions and (self.gamma != 0 or not self.replay):
+            raise ValueError("label_actions needs gamma = 0 (a labelled action has no next "
+                             "state) and a replay buffer (replay_capacity > 0)")
         for name in ("replay_capacity", "train_conditions"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
@@ -205,7 +217,7 @@ def make_env(cfg: TrainConfig, split: str = "train", condition: Optional[int] = 
     Cached on the fields that matter, so that runs of one process share an environment and
     with it their compiled programs."""
     return _make_env(cfg.task, cfg.hypotheses, cfg.n_frames, cfg.resync_frames, split,
-                     condition, observation_of(cfg.model))
+                     condition, observation_of(cfg.model), 0)
 
 
 def training_env(cfg: TrainConfig):
@@ -226,8 +238,8 @@ def observation_of(model: str) -> str:
 
 
 @functools.lru_cache(maxsize=16)
-def _make_env(task, hypotheses, n_frames, resync_frames, split, condition,
-              observation="frames", drawn=0):
+def _make_env(task, hypotheses, n_frames, resync_frames, split, condition, observation,
+              drawn):  # every argument positional: one cache entry per setting
     from physim.conditions import draw_conditions, draw_reference, make_condition_set
     from physim.env import PhysimEnv
     from physim.hypotheses import small_space
@@ -238,6 +250,10 @@ def _make_env(task, hypotheses, n_frames, resync_frames, split, condition,
         raise ValueError(f"unknown split {split!r}: expected one of {SPLITS}")
     cfg_obs = ObserverConfig(n_frames=n_frames, resync_frames=resync_frames)
     small = parse_hypotheses(hypotheses)
+    if task != TARGETS[0]:  # the other task: the first one's env, re-targeted (it shares
+        # its arrays, reset table and in-process compiled programs)
+        return _make_env(TARGETS[0], hypotheses, n_frames, resync_frames, split, condition,
+                         observation, drawn).with_target(task)
     if drawn:
         space = draw_reference()[0] if small is None else small_space(*small)
         return PhysimEnv(task, split=split, condition=condition, cfg_obs=cfg_obs, space=space,

@@ -62,7 +62,8 @@ def play(env, policy: Policy, key: jax.Array, conditions) -> dict:
     when the action controls no puck; the paper's "distance to the closest object").
     """
     conditions = check_conditions(env, conditions)
-    out = _play_fn(env, policy.act)(policy.params, key, jnp.asarray(conditions, jnp.int32),
+    # keyed on the env's program key: both tasks' envs share the jitted program in-process
+    out = _play_fn(env.program_key, policy.act)(policy.params, key, jnp.asarray(conditions, jnp.int32),
                                     env.target_index)
     return {k: np.asarray(v) for k, v in out.items()}
 

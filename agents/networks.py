@@ -189,16 +189,30 @@ class BeliefQNetwork(nn.Module):
         return q
 
 
-@functools.lru_cache(maxsize=None)
+def program_model(model: str) -> str:
+    """The model whose network and training program ``model`` shares: "mlp" for "mlp_target"
+    (the same network; only where its TD target bootstraps from differs, an argument of the
+    program), else ``model`` itself."""
+    if model not in MODELS:
+        raise ValueError(f"unknown model {model!r}: expected one of {MODELS}")
+    return "mlp" if model == "mlp_target" else model
+
+
 def make_network(model: str, rqn_hidden: int = 16, n_frames: int = 40,
                  q_init: float = 0.0, obs_norm: bool = False,
                  belief_hidden: Sequence[int] = (256, 256),
                  belief_frames: bool = False, belief_head: str = "actions",
                  belief_table: bool = True) -> nn.Module:
     """The Q-network of a model name in :data:`MODELS` (ValueError otherwise). One instance
-    per setting, so its ``apply`` keys compile caches."""
-    if model not in MODELS:
-        raise ValueError(f"unknown model {model!r}: expected one of {MODELS}")
+    per setting (the same one for "mlp" and "mlp_target"), so its ``apply`` keys compile
+    caches."""
+    return _make_network(program_model(model), rqn_hidden, n_frames, q_init, obs_norm,
+                         tuple(belief_hidden), belief_frames, belief_head, belief_table)
+
+
+@functools.lru_cache(maxsize=None)
+def _make_network(model, rqn_hidden, n_frames, q_init, obs_norm, belief_hidden, belief_frames,
+                  belief_head, belief_table) -> nn.Module:
     if model == "belief":
         return BeliefQNetwork(frames_size=n_frames * 16, hidden=tuple(belief_hidden),
                               use_frames=belief_frames, head=belief_head, q_init=q_init,

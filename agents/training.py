@@ -46,7 +46,7 @@ from agents import dqn, exploration
 from agents.sharding import Layout, abstract
 from agents import replay as rb
 from agents.dqn import QTrainState
-from agents.networks import uses_target_network
+from agents.networks import program_model, uses_target_network
 
 RECORD_FIELDS = ("target_bits", "mismatched_bits", "steps", "loss", "epsilon", "condition")
 
@@ -139,6 +139,25 @@ def _select(mask, new, old):
     return jax.tree.map(pick, new, old)
 
 
+def _with_labelled(cfg, env, state: State, trans: rb.Transitions, key, key_truth,
+                   layout: Layout) -> rb.Transitions:
+    """The step's E transitions followed by E x M labelled ones (M = ``cfg.label_actions``):
+    per episode M actions drawn uniformly from its state before the step, each with its
+    expected reward (:meth:`physim.env.PhysimEnv.expected_reward`), done = 1 (not taken:
+    no next state; gamma is 0). Returns Transitions [E * (1 + M)]."""
+    e, m = cfg.n_envs, cfg.label_actions
+    extra = exploration.random_actions(key, (e * m,))                     # [E * M]
+    # each episode's state M times over, one flat batch (the observer's batching of the
+    # pruned simulation then sees one batch axis, as in a step)
+    states = jax.tree.map(lambda x: jnp.repeat(x, m, axis=0), state)
+    score = lambda st, a, k: env.expected_reward(st, a, k, cfg.expected_truths)  # noqa: E731
+    gains = layout.map_envs(score)(states, extra, jax.random.split(key_truth, e * m))
+    obs = jnp.repeat(trans.obs, m, axis=0)                                # [E * M, D]
+    labelled = rb.Transitions(obs=obs, action=extra, reward=gains, next_obs=obs,
+                              done=jnp.ones((e * m,), jnp.float32))
+    return jax.tree.map(lambda a, b: jnp.concatenate([a, b]), trans, labelled)
+
+
 def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
              layout: Layout = Layout(), online_boot=None) -> tuple[Carry, Records]:
     """One environment step of all E episodes, with learning and bookkeeping
@@ -160,6 +179,9 @@ def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
         learn_reward = nxt.reward
     trans = rb.Transitions(obs=obs, action=action, reward=learn_reward, next_obs=nxt.obs,
                            done=nxt.done)
+    if cfg.label_actions:  # more keys only with the option: runs without it stay bit for bit
+        key, k_lab, k_lab_truth = jax.random.split(key, 3)
+        trans = _with_labelled(cfg, env, state, trans, k_lab, k_lab_truth, layout)
     ts, buf, loss, updated = _learn(cfg, carry.ts, carry.replay, trans, k_learn, layout,
                                     online_boot)
     loss_sum = carry.loss_sum + jnp.where(updated, loss, 0.0)
@@ -213,34 +235,38 @@ def make_chunk_fn(cfg, env, n_seeds: Optional[int] = None, layout: Optional[Layo
     ``layout``: the carry's device layout
     (:func:`agents.sharding.training_layout`; default one device). Cached: the seed and the
     episode count do not enter the program, so runs that differ only in those share one
-    compile, and so do the two tasks (the env's target index is an argument of the program)."""
+    compile, and so do the two tasks (the env's target index is an argument of the program)
+    and the plain MLP and MLP + target (where the TD target bootstraps from is one too). In
+    one process such runs share the jitted function itself (no tracing, lowering or cache
+    lookup again), given envs with one :attr:`physim.env.PhysimEnv.program_key` (both tasks'
+    :func:`agents.config.make_env`)."""
     layout = Layout(vmapped=n_seeds is not None) if layout is None else layout
     if layout.vmapped != (n_seeds is not None):
         raise ValueError("layout.vmapped must match n_seeds")
-    return _chunk_fn(dataclasses.replace(cfg, seed=0, episodes=1), env, n_seeds, layout)
+    shared = dataclasses.replace(cfg, seed=0, episodes=1, task="mass",
+                                 model=program_model(cfg.model))
+    jitted = _chunk_fn(shared, env.program_key, n_seeds, layout)
+    args = lambda target: (target, env.target_index,  # noqa: E731
+                           np.bool_(not uses_target_network(cfg.model)))
+    call = lambda carry, target: jitted(carry, args(target))  # noqa: E731
+    call.lower = lambda carry, target: jitted.lower(carry, args(target))
+    return call
 
 
 @functools.lru_cache(maxsize=16)
 def _chunk_fn(cfg, env, n_seeds, layout):
     # the env's target index and where the TD target bootstraps from are arguments, not
     # constants: the two tasks, and the plain MLP and MLP + target, compile one program
-    # (one compile between them through the persistent cache)
     fn = lambda carry, args: run_chunk(cfg, env.with_target_index(args[1]), carry, args[0],
                                        layout, args[2])
     if n_seeds is not None:
         fn = layout.map_seeds(fn)
     if layout.mesh is None:
-        jitted = jax.jit(fn)
-    else:
-        shapes = carry_shapes(cfg, env)
-        if n_seeds is not None:
-            shapes = jax.tree.map(
-                lambda s: jax.ShapeDtypeStruct((n_seeds,) + s.shape, s.dtype), shapes)
-        carry_sh = layout.carry_shardings(shapes)
-        rep = layout.replicated()  # records come back whole, on every device
-        jitted = jax.jit(fn, in_shardings=(carry_sh, rep), out_shardings=(carry_sh, rep))
-    args = lambda target: (target, env.target_index,
-                           np.bool_(not uses_target_network(cfg.model)))
-    call = lambda carry, target: jitted(carry, args(target))
-    call.lower = lambda carry, target: jitted.lower(carry, args(target))
-    return call
+        return jax.jit(fn)
+    shapes = carry_shapes(cfg, env)
+    if n_seeds is not None:
+        shapes = jax.tree.map(
+            lambda s: jax.ShapeDtypeStruct((n_seeds,) + s.shape, s.dtype), shapes)
+    carry_sh = layout.carry_shardings(shapes)
+    rep = layout.replicated()  # records come back whole, on every device
+    return jax.jit(fn, in_shardings=(carry_sh, rep), out_shardings=(carry_sh, rep))

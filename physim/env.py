@@ -217,6 +217,7 @@ class PhysimEnv(Env):
         self._thresholds = tuple(DONE_FRACTION * O.initial_entropy(space, t) for t in O.TARGETS)
         self._target_index = np.int32(O.TARGETS.index(target))
         self._table: Optional[ResetTable] = None
+        self._root = self  # the env whose arrays this one shares (program_key)
         self._mass_ind, self._force_ind = belief_obs.factor_indicators(space)
 
     # --- brax Env interface --------------------------------------------------------------
@@ -280,6 +281,27 @@ class PhysimEnv(Env):
         env = copy.copy(self)
         env._target_index = index
         return env
+
+    def with_target(self, target: str) -> "PhysimEnv":
+        """This environment for the other (or the same) task: the same conditions, space,
+        arrays and reset table (shared, computed once for both), with ``target``'s host-side
+        settings (``target``, ``target_index``, ``initial_entropy``, ``done_threshold``).
+        Equal to ``PhysimEnv(target, ...)`` with the same other arguments, and the two share
+        :attr:`program_key`, so in-process caches of compiled programs serve both tasks."""
+        target = O.check_target(target)
+        env = copy.copy(self)
+        env._target = target
+        env._target_index = np.int32(O.TARGETS.index(target))
+        env._h0 = O.initial_entropy(self._space, target)
+        env._threshold = DONE_FRACTION * env._h0
+        return env
+
+    @property
+    def program_key(self) -> "PhysimEnv":
+        """What compiled programs that take the target index as an argument depend on: the
+        env that this one and its :meth:`with_target` / :meth:`with_target_index` copies
+        share their arrays with (a hashable key for in-process program caches)."""
+        return self._root
 
     def _is_force(self):
         """bool []: whether the (possibly traced) target index says force."""
@@ -380,6 +402,8 @@ class PhysimEnv(Env):
         looked up: a reset depends on its condition alone, so compiled programs that reset
         (training's auto-reset, evaluation) index this table instead of carrying their own
         copy of the physics. Computed eagerly even when first asked for inside a trace."""
+        if self._table is None and self._root is not self:
+            self._table = self._root._reset_table()  # computed once for the copies too
         if self._table is None:
             with jax.ensure_compile_time_eval():
                 self._table = passive_table(self._cfg_world, self._cfg_obs, self._pos,
@@ -434,6 +458,23 @@ class PhysimEnv(Env):
         expected = self.task_rewards(dict(reward_mass=info["expected_reward_mass"],
                                           reward_force=info["expected_reward_force"]))
         return out, expected[0].astype(jnp.float32), expected[1].astype(jnp.float32)
+
+    def expected_reward(self, state: State, action, key: jax.Array, n_truths: int = 8):
+        """The expected target reward of ``action`` from ``state`` (float32 [], bits), without
+        taking it: :meth:`step_expected`'s estimate (K = ``n_truths`` truths drawn from the
+        belief with ``key``), where the observed world is the one the action would give under
+        the episode's true hypothesis. The planner's score of one candidate with sampled
+        truths, at the cost of one observer step (one simulation of the alive hypotheses).
+        Vmap it over actions to score several in one state (a learner's labels)."""
+        a = self._action_index(action)
+        ep: EpisodeState = state.pipeline_state
+        obj, path = decode_action(a, ep.cursor, self._cfg_obs.n_frames)
+        _, _, info = expected_gain.observe_action_expected(
+            self._cfg_world, self._cfg_obs, self._arrays, ep.belief, ep.world, ep.true_masses,
+            ep.true_forces, obj, path, key, n_truths)
+        return self.task_rewards(dict(reward_mass=info["expected_reward_mass"],
+                                      reward_force=info["expected_reward_force"]))[0].astype(
+            jnp.float32)
 
     def _advance(self, state: State, path, belief, world, info) -> State:
         """The new State after an observed action (``step``'s bookkeeping)."""

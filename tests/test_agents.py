@@ -203,11 +203,13 @@ def test_both_tasks_lower_to_one_chunk_and_one_play_program():
     what an earlier one compiled from JAX's persistent cache (experiments.reproduce)."""
     from agents import evaluation
 
-    chunks, plays = {}, {}
+    chunks, plays, keys = {}, {}, set()
+    misses = training._chunk_fn.cache_info().misses
     for task, model in (("mass", "mlp_target"), ("force", "mlp_target"), ("mass", "mlp")):
         cfg = make_config("fast", task=task, model=model, n_envs=2, batch_size=4,
                           replay_capacity=64, **TINY)
         env = make_env(cfg)
+        keys.add(id(env.program_key))
         carry = training.init_carry(cfg, env, jax.random.PRNGKey(0))
         chunks[task, model] = training.make_chunk_fn(cfg, env).lower(
             carry, np.int32(1)).as_text()
@@ -216,4 +218,6 @@ def test_both_tasks_lower_to_one_chunk_and_one_play_program():
             None, jax.random.PRNGKey(0), jnp.arange(3, dtype=jnp.int32),
             test_env.target_index).as_text()
     assert len(set(chunks.values())) == 1
+    # in one process the three runs share the jitted function itself (one trace and lowering)
+    assert len(keys) == 1 and training._chunk_fn.cache_info().misses - misses <= 1
     assert plays["mass", "mlp_target"] == plays["force", "mlp_target"]

@@ -260,3 +260,16 @@ def test_target_index_is_an_argument_one_program_for_both_tasks():
             envs["mass"].with_target_index(bad)
     text = {t: shared[t].lower(s0, a, np.int32(0)).as_text() for t in O.TARGETS}
     assert text["mass"] == text["force"]
+    # with_target: the mass env re-targeted is the force env (host settings and steps), and
+    # shares the mass env's reset table and program key
+    force = envs["mass"].with_target("force")
+    for attr in ("target", "target_index", "initial_entropy", "done_threshold"):
+        assert getattr(force, attr) == getattr(envs["force"], attr), attr
+    assert force.program_key is envs["mass"].program_key is not envs["force"].program_key
+    assert force._reset_table() is envs["mass"]._reset_table()
+    got = jax.jit(force.step)(force.reset_to(0), a)
+    want = jax.jit(envs["force"].step)(envs["force"].reset_to(0), a)
+    np.testing.assert_allclose(got.reward, want.reward, atol=1e-6)
+    np.testing.assert_allclose(got.obs, want.obs, atol=1e-6)
+    with pytest.raises(ValueError):
+        envs["mass"].with_target("speed")
