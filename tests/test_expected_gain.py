@@ -186,7 +186,11 @@ def test_labelled_actions_enter_the_replay_with_their_expected_reward():
     labelled = np.concatenate([np.arange(k * 6 + 2, k * 6 + 6) for k in range(steps)])
     assert np.all(data.done[labelled] == 1.0)
     h0 = env.initial_entropy
-    assert np.all(data.reward[labelled] > -1e-5) and np.all(data.reward[labelled] <= h0 + 1e-5)
+    # estimates of a drop of what is left (one draw of K truths may raise the entropy a
+    # little: the estimate can be slightly negative), different from action to action
+    lab = data.reward[labelled]
+    assert np.all(np.isfinite(lab)) and np.all(np.abs(lab) <= h0 + 1e-5)
+    assert np.mean(lab) > 0 and np.unique(lab).size > lab.size // 2
     # a labelled row's observation is its step's own (the state it was scored in)
     np.testing.assert_array_equal(data.obs[2], data.obs[0])
     np.testing.assert_array_equal(data.obs[4], data.obs[1])
