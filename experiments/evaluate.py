@@ -54,6 +54,8 @@ def load_train_state(run_dir: Path):
     """(TrainConfig, the Q-network's train state) of the run in ``run_dir`` (its latest
     checkpoint)."""
     cfg = TrainConfig.from_json((run_dir / "config.json").read_text())
+    if runs.latest_step(run_dir) is None:  # before the environment is built (seconds)
+        raise FileNotFoundError(f"{run_dir}/checkpoint holds no checkpoint")
     env = training_env(cfg)
     template = training.carry_shapes(cfg, env)
     mngr = runs.checkpoint_manager(run_dir)

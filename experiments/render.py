@@ -679,10 +679,12 @@ def main(argv: Optional[list] = None) -> int:
     cfg = _config(ap, args)
 
     from agents.config import make_env
+    from physim.conditions import get_split
 
-    env = make_env(cfg, args.split)
-    if not 0 <= args.condition < env.n_conditions:
-        ap.error(f"--condition {args.condition} out of range 0..{env.n_conditions - 1} for "
+    # usage errors before the environment is built (its reset table takes seconds)
+    n_conditions = len(get_split(args.split))  # the reference split, on every space
+    if not 0 <= args.condition < n_conditions:
+        ap.error(f"--condition {args.condition} out of range 0..{n_conditions - 1} for "
                  f"the {args.split} split")
     if args.run is not None:
         from experiments.evaluate import load_policy
@@ -692,11 +694,12 @@ def main(argv: Optional[list] = None) -> int:
         except (FileNotFoundError, ValueError) as e:
             ap.error(f"--run: {e}")
         label = f"{cfg.model} (greedy)"
-    elif args.model == "eig":
+    env = make_env(cfg, args.split)
+    if args.model == "eig":
         from agents.planner import eig_policy
 
         policy, label = eig_policy(env), "EIG planner"
-    else:
+    elif args.model is not None:
         from agents.evaluation import random_policy
 
         policy, label = random_policy(), "random actions"

@@ -9,13 +9,15 @@ episodes; ``--resume`` cuts it back to exactly those and goes on from the checkp
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
 import math
 import os
 import secrets
 import tempfile
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Optional
 
 import jax
 import orbax.checkpoint as ocp
@@ -110,6 +112,24 @@ def checkpoint_manager(run_dir: Path) -> ocp.CheckpointManager:
     return ocp.CheckpointManager(
         Path(run_dir).absolute() / "checkpoint",
         options=ocp.CheckpointManagerOptions(max_to_keep=2, create=True))
+
+
+def latest_step(run_dir: Path) -> Optional[int]:
+    """The step of the latest checkpoint in ``run_dir``, None if it holds none. It only reads
+    (unlike :func:`checkpoint_manager`, it creates no folder), and it builds no environment,
+    so a run without a checkpoint is refused before anything is computed."""
+    folder = Path(run_dir).absolute() / "checkpoint"
+    if not folder.is_dir():
+        return None
+    absl = logging.getLogger("absl")  # orbax warns that a read-only manager will not save
+    level = absl.level
+    absl.setLevel(logging.ERROR)
+    try:
+        with contextlib.closing(ocp.CheckpointManager(folder, options=ocp.CheckpointManagerOptions(
+                create=False, read_only=True))) as mngr:
+            return mngr.latest_step()
+    finally:
+        absl.setLevel(level)
 
 
 def save_checkpoint(mngr: ocp.CheckpointManager, step: int, carry) -> None:

@@ -122,6 +122,23 @@ def test_checkpoint_cadence_and_interrupt(run4, tmp_path, monkeypatch):
         train.main(TINY + ["--out", str(tmp_path / "bad"), "--checkpoint-every", "-1"])
 
 
+def test_latest_step_reads_without_creating(run4, tmp_path):
+    """runs.latest_step: a trained run's last checkpoint step; None for a run folder without
+    one, and nothing is created there (evaluate and render refuse such a run with it before
+    they build an environment)."""
+    from experiments import runs
+
+    assert runs.latest_step(run4) == 5
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "config.json").write_text((run4 / "config.json").read_text())
+    assert runs.latest_step(empty) is None
+    assert sorted(p.name for p in empty.iterdir()) == ["config.json"]
+    with pytest.raises(FileNotFoundError, match="holds no checkpoint"):
+        evaluate.load_train_state(empty)
+    assert sorted(p.name for p in empty.iterdir()) == ["config.json"]
+
+
 @pytest.mark.slow
 def test_seeds_train_in_one_program(run4, tmp_path):
     _train(tmp_path / "s", "--episodes", "5", "--seed", "2", "--seeds", "2")
