@@ -626,6 +626,17 @@ def _config(ap, args):
         ap.error(str(e))
 
 
+def _check_condition(ap, args) -> None:
+    """``--condition`` within the split (usage error, exit 2), checked before any environment
+    is built: every space and both tasks play the reference split's 60 / 20 conditions."""
+    from physim.conditions import get_split
+
+    n = len(get_split(args.split))
+    if not 0 <= args.condition < n:
+        ap.error(f"--condition {args.condition} out of range 0..{n - 1} for the "
+                 f"{args.split} split")
+
+
 def _mouse_game(ap, args) -> Game:
     """The mouse game of ``--run`` (a mouse run) or ``--model random_mouse``; usage errors
     exit 2 before anything is compiled."""
@@ -657,10 +668,8 @@ def _mouse_game(ap, args) -> Game:
         except ValueError as e:
             ap.error(str(e))
         policy, label = mouse_evaluation.random_mouse_policy(), "random mouse actions"
+    _check_condition(ap, args)
     env = mouse_ppo.make_eval_env(cfg, args.split)
-    if not 0 <= args.condition < env.n_conditions:
-        ap.error(f"--condition {args.condition} out of range 0..{env.n_conditions - 1} for "
-                 f"the {args.split} split")
     import jax
 
     return play_mouse_game(env, policy, args.condition, jax.random.PRNGKey(args.seed), label,
@@ -679,13 +688,8 @@ def main(argv: Optional[list] = None) -> int:
     cfg = _config(ap, args)
 
     from agents.config import make_env
-    from physim.conditions import get_split
 
-    # usage errors before the environment is built (its reset table takes seconds)
-    n_conditions = len(get_split(args.split))  # the reference split, on every space
-    if not 0 <= args.condition < n_conditions:
-        ap.error(f"--condition {args.condition} out of range 0..{n_conditions - 1} for "
-                 f"the {args.split} split")
+    _check_condition(ap, args)  # usage errors before the env is built (seconds)
     if args.run is not None:
         from experiments.evaluate import load_policy
 

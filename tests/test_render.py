@@ -158,6 +158,7 @@ BAD = [
     ["--model", "random", "--condition", "0"],
     ["--model", "random", "--task", "mass", "--condition", "20"],
     ["--model", "random", "--task", "mass", "--condition", "-1"],
+    ["--model", "random_mouse", "--task", "mass", "--condition", "20"],
     ["--model", "random", "--task", "mass", "--condition", "0", "--split", "train",
      "--hypotheses", "small:9"],
     ["--run", "no/such/run", "--condition", "0"],
@@ -174,6 +175,12 @@ def test_usage_errors_exit_2_before_any_compile(argv, tmp_path, monkeypatch, cap
     (run / "config.json").write_text("{}")
     out = tmp_path / "x.gif"
     monkeypatch.setattr(render, "play_game", lambda *a, **k: pytest.fail("played a game"))
+    # and before any environment is built (a reference env's reset table takes seconds)
+    import agents.config
+    import agents.mouse_ppo
+    monkeypatch.setattr(agents.config, "make_env", lambda *a, **k: pytest.fail("built an env"))
+    monkeypatch.setattr(agents.mouse_ppo, "make_eval_env",
+                        lambda *a, **k: pytest.fail("built an env"))
     argv = [str(run) if a == "RUN" else a for a in argv]
     with pytest.raises(SystemExit) as e:
         render.main(argv + ["--out", str(out)])
