@@ -1,8 +1,8 @@
 """Playing test (or training) games with a fixed policy, all conditions of a split at once.
 
 :func:`play` resets one episode per condition (vmapped) and steps them together until every
-one is done (at most 24 actions); steps after an episode's ``done`` are computed but not
-recorded. A :class:`Policy` is an action function and its parameters; :func:`greedy_policy`
+one is done (at most 24 actions); after an episode's ``done`` its steps simulate no
+hypotheses (``PhysimEnv.step``'s ``active``) and are not recorded. A :class:`Policy` is an action function and its parameters; :func:`greedy_policy`
 (a trained Q-network, no exploration) and :func:`random_policy` (the baseline) make them.
 Compiled programs are cached per (environment, action function), so evaluating several runs
 of one model compiles once.
@@ -100,8 +100,8 @@ def _play_fn(env, act):
             state, key, t, ended, acts, tgt, mis, done_step, near0, near1 = c
             key, k = jax.random.split(key)
             a = act(params, k, state)
-            nxt = jax.vmap(env_t.step)(state, a)
             live = ~ended
+            nxt = jax.vmap(env_t.step)(state, a, live)
             obj = action_object(a)
             near0 = near0.at[:, t].set(nearest_distance(state.pipeline_state.world.pos, obj))
             near1 = near1.at[:, t].set(nearest_distance(nxt.pipeline_state.world.pos, obj))

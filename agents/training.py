@@ -159,9 +159,11 @@ def _with_labelled(cfg, env, state: State, trans: rb.Transitions, key, key_truth
 
 
 def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
-             layout: Layout = Layout(), online_boot=None) -> tuple[Carry, Records]:
+             layout: Layout = Layout(), online_boot=None, active=None) -> tuple[Carry, Records]:
     """One environment step of all E episodes, with learning and bookkeeping
-    (``online_boot``: as in :func:`agents.dqn.update`)."""
+    (``online_boot``: as in :func:`agents.dqn.update`; ``active`` bool []: False when the
+    caller discards this step, so the environment simulates no hypotheses; see
+    :func:`run_chunk`)."""
     if cfg.reward_target == "expected":
         key, k_act, k_learn, k_reset, k_truth = jax.random.split(carry.key, 5)
     else:  # the same four keys as before the option existed: runs stay bit for bit
@@ -174,8 +176,12 @@ def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
         step = functools.partial(env.step_expected, n_truths=cfg.expected_truths)
         nxt, learn_reward, _ = layout.map_envs(step)(state, action,
                                                      jax.random.split(k_truth, cfg.n_envs))
-    else:
+    elif active is None:
         nxt = layout.map_envs(env.step)(state, action)
+        learn_reward = nxt.reward
+    else:
+        nxt = layout.map_envs(env.step)(state, action,
+                                        jnp.broadcast_to(active, (cfg.n_envs,)))
         learn_reward = nxt.reward
     trans = rb.Transitions(obs=obs, action=action, reward=learn_reward, next_obs=nxt.obs,
                            done=nxt.done)
@@ -215,7 +221,13 @@ def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
 def run_chunk(cfg, env, carry: Carry, target, layout: Layout = Layout(),
               online_boot=None) -> tuple[Carry, Records]:
     """Step until ``carry.n_completed >= target`` (int32 []); the chunk's records
-    (``online_boot``: as in :func:`agents.dqn.update`)."""
+    (``online_boot``: as in :func:`agents.dqn.update`).
+
+    Vmapped over seeds (``make_chunk_fn(n_seeds=K)``), the loop runs until the last seed is
+    there, and a seed that is there already is stepped too and its step thrown away (how
+    ``vmap`` batches a ``while_loop``). Its episodes' hypotheses are not simulated
+    (``active``: about 7-9% of a ``fast`` 3-seed run's environment steps); the others' results
+    are bit for bit the same."""
     chex.assert_shape(carry.loss_sum, (cfg.n_envs,))
     start = carry.n_completed
 
@@ -223,7 +235,7 @@ def run_chunk(cfg, env, carry: Carry, target, layout: Layout = Layout(),
         return c[0].n_completed < target
 
     def body(c):
-        return env_step(cfg, env, c[0], c[1], start, layout, online_boot)
+        return env_step(cfg, env, c[0], c[1], start, layout, online_boot, cond(c))
 
     return jax.lax.while_loop(cond, body, (carry, _empty_records(cfg)))
 

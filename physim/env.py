@@ -427,14 +427,20 @@ class PhysimEnv(Env):
             return jnp.asarray(validate_action(int(a)), jnp.int32)
         return jnp.clip(a.astype(jnp.int32), 0, N_ACTIONS - 1)  # traced: cannot be checked
 
-    def step(self, state: State, action) -> State:
-        """One action: observe it, reward = drop of the target entropy (bits)."""
+    def step(self, state: State, action, active=None) -> State:
+        """One action: observe it, reward = drop of the target entropy (bits).
+
+        ``active`` (bool [], optional; not part of brax's API): False skips the hypotheses'
+        simulations (the belief is not updated; the returned State is not the action's
+        outcome), for loops that step an episode whose result they discard, such as a
+        vmapped training chunk's finished seeds or evaluation's finished games. The other
+        episodes of a vmapped call are bit for bit as without it."""
         a = self._action_index(action)
         ep: EpisodeState = state.pipeline_state
         obj, path = decode_action(a, ep.cursor, self._cfg_obs.n_frames)
         belief, world, info = O.observe_action(self._cfg_world, self._cfg_obs, self._arrays,
                                                ep.belief, ep.world, ep.true_masses,
-                                               ep.true_forces, obj, path)
+                                               ep.true_forces, obj, path, active=active)
         return self._advance(state, path, belief, world, info)
 
     def step_expected(self, state: State, action, key: jax.Array, n_truths: int = 8):

@@ -63,7 +63,7 @@ stepper's, and the environment's truth is always one of the hypotheses.
 
 How it runs (:func:`_pruned_flat`): the E observed worlds first, alone, window by window;
 then every (episode, window, alive hypothesis) is one independent world of R frames from
-that window's observed start, taken ``PRUNE_BLOCK_WORLDS`` = 1,024 at a time (static buffer
+that window's observed start, taken ``PRUNE_BLOCK_WORLDS`` = 512 at a time (static buffer
 capacity) in a ``lax.while_loop`` that runs only as many physics calls as there are alive
 worlds over all episodes and windows, so a vmapped step (training's E episodes, evaluation's
 games, the planner's truths x candidates) shrinks with the sum of its episodes' alive counts,
@@ -383,8 +383,10 @@ variation), a reward, the difference of two entropies, by 3.5e-6 bits (requireme
 The smallest margin meeting both at H = 1,024 is 22.9 nats; 20 nats would not guarantee
 them. Each nat more costs 1.2-1.5% more of the simulations under random play."""
 
-PRUNE_BLOCK_WORLDS = 1024
-"""Hypothesis worlds per physics call of the pruned path (its static buffer capacity)."""
+PRUNE_BLOCK_WORLDS = 512
+"""Hypothesis worlds per physics call of the pruned path (its static buffer capacity). It does
+not change results (each world is independent of the others in its block); 512 ran a
+24-episode step 7-10% faster than 1,024 and 256 on one core (docs/observer_pruning.md)."""
 
 
 def _observed_windows(cfg: WorldConfig, window: int, world: PuckState, true_masses, true_forces,
@@ -429,9 +431,10 @@ def _alive(log_prior):
 
 
 def _pruned_flat(cfg: WorldConfig, cfg_obs: ObserverConfig, world: PuckState, true_masses,
-                 true_forces, obj, path, hyp_masses, hyp_forces, log_prior,
+                 true_forces, obj, path, hyp_masses, hyp_forces, log_prior, active,
                  features: bool = False):
-    """Flat episodes as in :func:`_simulate_flat`, plus log_prior [E, H] (normalised or not).
+    """Flat episodes as in :func:`_simulate_flat`, plus log_prior [E, H] (normalised or not)
+    and active bool [E] (an inactive episode simulates no hypothesis: log-likelihood 0).
 
     Returns (final world [E] with impulses, observation [E, T, 4, 4], log-likelihood [E, H],
     alive bool [E, H]). Alive hypotheses get exactly the log-likelihood of the full
@@ -468,7 +471,7 @@ def _pruned_flat(cfg: WorldConfig, cfg_obs: ObserverConfig, world: PuckState, tr
     lengths = jnp.asarray([min(window, n_frames - w * window) for w in range(n_windows)],
                           jnp.int32)
 
-    alive = _alive(log_prior)  # [E, H]
+    alive = _alive(log_prior) & active[:, None]  # [E, H]
     n = e * n_windows * h
     rows = jnp.broadcast_to(alive[:, None, :], (e, n_windows, h)).reshape(n)
     blk = max(2, min(PRUNE_BLOCK_WORLDS, n))  # not one world: see _observed_windows
@@ -513,21 +516,23 @@ def _pruned_flat(cfg: WorldConfig, cfg_obs: ObserverConfig, world: PuckState, tr
     shape = (e, n_windows, h, N_PUCKS)
     log_lik = pool_log_likelihood(cfg_obs, sq_speed.reshape(shape), sq_angle.reshape(shape))
     floor = jnp.min(jnp.where(alive, log_lik, jnp.inf), axis=-1, keepdims=True)
-    out = (final, observation, jnp.where(alive, log_lik, floor), alive)
+    log_lik = jnp.where(active[:, None], jnp.where(alive, log_lik, floor), 0.0)
+    out = (final, observation, log_lik, alive)
     if features:
         fshape = (e, n_windows, h, window, N_PUCKS)
         out += (res[3].reshape(fshape), res[4].reshape(fshape))
     return out
 
 
-_PRUNED_TRAILING = _IN_TRAILING + (1,)
+_PRUNED_TRAILING = _IN_TRAILING + (1, 0)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
 def _pruned_any(cfg: WorldConfig, cfg_obs: ObserverConfig, features: bool, world, true_masses,
-                true_forces, obj, path, hyp_masses, hyp_forces, log_prior):
+                true_forces, obj, path, hyp_masses, hyp_forces, log_prior, active):
     """_pruned_flat for any leading episode axes (numpy broadcasting between arguments)."""
-    args = (world, true_masses, true_forces, obj, path, hyp_masses, hyp_forces, log_prior)
+    args = (world, true_masses, true_forces, obj, path, hyp_masses, hyp_forces, log_prior,
+            active)
     batch, flat = flatten_batch(args, jax.tree_util.tree_leaves(_PRUNED_TRAILING))
     out = _pruned_flat(cfg, cfg_obs, *flat, features=features)
     return jax.tree_util.tree_map(lambda a: a.reshape(batch + a.shape[1:]), out)
@@ -543,7 +548,8 @@ def _pruned_fn(cfg: WorldConfig, cfg_obs: ObserverConfig, features: bool = False
 
 def simulate_log_likelihood(cfg_world: WorldConfig, cfg_obs: ObserverConfig,
                             world_state: PuckState, true_masses, true_forces, obj, path,
-                            hyp_masses, hyp_forces, log_prior, features: bool = False):
+                            hyp_masses, hyp_forces, log_prior, features: bool = False,
+                            active=None):
     """The physics and log-likelihoods of one action (traceable), pruned if ``cfg_obs.prune``.
 
     Arguments as :func:`simulate_windows`, plus log_prior [..., H], the log posterior before
@@ -563,6 +569,14 @@ def simulate_log_likelihood(cfg_world: WorldConfig, cfg_obs: ObserverConfig,
     :mod:`physim.expected_gain`. It always runs the pruned block loop; with ``prune=False``
     every hypothesis counts as alive there (log-likelihoods equal the full path's up to float
     rounding).
+
+    ``active`` (bool [...], default all): an episode where it is False simulates no hypothesis
+    and gets log-likelihood 0 for all of them (its belief stays as it was); its observed world
+    still moves. For loops that step episodes whose results they then discard (a vmapped
+    training chunk's seeds that have reached their target, evaluation's finished games): the
+    other episodes' results are bit for bit the same (every hypothesis world is independent
+    of the others in its block). The full path (``prune=False``) computes them all and
+    discards the inactive ones' log-likelihoods.
     """
     if features:
         if jnp.shape(hyp_masses)[-2] == 0:
@@ -573,11 +587,15 @@ def simulate_log_likelihood(cfg_world: WorldConfig, cfg_obs: ObserverConfig,
         final, observation, sq_speed, sq_angle = simulate_windows(
             cfg_world, cfg_obs, world_state, true_masses, true_forces, obj, path, hyp_masses,
             hyp_forces)
-        return final, observation, _pool_jit(cfg_obs, sq_speed, sq_angle)
+        log_lik = _pool_jit(cfg_obs, sq_speed, sq_angle)
+        if active is not None:
+            log_lik = jnp.where(jnp.asarray(active, bool)[..., None], log_lik, 0.0)
+        return final, observation, log_lik
+    active = jnp.ones((), bool) if active is None else jnp.asarray(active, bool)
     args = (world_state.with_solver_state(), jnp.asarray(true_masses, jnp.float32),
             jnp.asarray(true_forces, jnp.float32), jnp.asarray(obj, jnp.int32),
             jnp.asarray(path, jnp.float32), jnp.asarray(hyp_masses, jnp.float32),
-            jnp.asarray(hyp_forces, jnp.float32), jnp.asarray(log_prior, jnp.float32))
+            jnp.asarray(hyp_forces, jnp.float32), jnp.asarray(log_prior, jnp.float32), active)
     if features:
         return _pruned_fn(cfg_world, cfg_obs, True)(*args)
     final, observation, log_lik, _ = _pruned_fn(cfg_world, cfg_obs)(*args)
@@ -668,7 +686,7 @@ def _check_configs(cfg_world, cfg_obs):
 
 def observe_action(cfg_world: WorldConfig, cfg_obs: ObserverConfig, space: SpaceArrays,
                    obs_state: ObserverState, world_state: PuckState, true_masses, true_forces,
-                   obj, path):
+                   obj, path, active=None):
     """Observe one action and update the belief. Pure and traceable (jit with static configs).
 
     space: SpaceArrays (H = M * F); obs_state: ObserverState [..., H]; world_state: the true
@@ -683,6 +701,10 @@ def observe_action(cfg_world: WorldConfig, cfg_obs: ObserverConfig, space: Space
     value), observation [..., T, 4, 4] ([m, phi in [0, 2 pi), x, y] per frame and puck),
     mass_entropy / force_entropy [...] (after, bits), reward_mass / reward_force [...]
     (entropy drops of the mass / force marginal; see target_rewards).
+
+    ``active`` (bool [...], default all): where False nothing but the observed world is
+    simulated and the log-likelihood is 0 (see :func:`simulate_log_likelihood`), for steps
+    whose results the caller discards.
     """
     _check_configs(cfg_world, cfg_obs)
     space = space_arrays(space)
@@ -695,7 +717,7 @@ def observe_action(cfg_world: WorldConfig, cfg_obs: ObserverConfig, space: Space
     chex.assert_shape(path, (..., cfg_obs.n_frames, 2))
     final, observation, log_lik = simulate_log_likelihood(
         cfg_world, cfg_obs, world_state, true_masses, true_forces, obj, path, space.masses,
-        space.forces, obs_state.log_posterior)
+        space.forces, obs_state.log_posterior, active=active)
     new_state, info = _belief_step(space.n_masses, space.n_forces, obs_state, log_lik)
     info["observation"] = observation
     return new_state, final, info

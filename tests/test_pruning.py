@@ -107,6 +107,37 @@ def test_prune_false_is_the_full_computation():
     assert not np.allclose(ll_p[far], want[far])  # pruning did change them
 
 
+def test_inactive_episodes_simulate_nothing_and_change_nothing_else():
+    """observe_action's ``active``: an inactive episode's hypotheses are not simulated
+    (log-likelihood 0, the posterior as it was); the other episodes of the same call are
+    bit for bit what they are without it. The same with prune=False."""
+    befores = [_games(True)[i][2][0] for i in range(len(CONDITIONS))]  # beliefs after 2 actions
+    stack = lambda xs: jax.tree_util.tree_map(lambda *a: jnp.stack(a), *xs)  # noqa: E731
+    belief = stack(befores)
+    ws = stack([physim.PuckState(pos=jnp.asarray(TEST.pos[k]), vel=jnp.asarray(TEST.vel[k]))
+                for k, _, _ in CONDITIONS])
+    tm = jnp.stack([jnp.asarray(SPACE.masses[mi]) for _, mi, _ in CONDITIONS])
+    tf = jnp.stack([jnp.asarray(SPACE.forces[fi]) for _, _, fi in CONDITIONS])
+    obj, path = decode_action(417, jnp.zeros(2), O.ObserverConfig().n_frames)
+    obj, path = jnp.stack([obj] * 3), jnp.stack([path] * 3)
+    active = jnp.asarray([True, False, True])
+    for cfg_obs in (O.ObserverConfig(), O.ObserverConfig(prune=False)):
+        # all active, given as an array: the same compiled program as the call below
+        new_all, w_all, info_all = O.observe_action(CFG, cfg_obs, ARRAYS, belief, ws, tm, tf,
+                                                    obj, path, active=jnp.ones(3, bool))
+        new, w, info = O.observe_action(CFG, cfg_obs, ARRAYS, belief, ws, tm, tf, obj, path,
+                                        active=active)
+        ll = np.asarray(info["log_likelihood"])
+        assert np.all(ll[1] == 0.0)
+        assert np.any(np.asarray(info_all["log_likelihood"])[1] < -1.0)  # it would have moved
+        np.testing.assert_allclose(new.log_posterior[1], belief.log_posterior[1], atol=1e-5)
+        for a, b in zip(jax.tree_util.tree_leaves((new, info)),
+                        jax.tree_util.tree_leaves((new_all, info_all))):
+            np.testing.assert_array_equal(np.asarray(a)[[0, 2]], np.asarray(b)[[0, 2]])
+        for a, b in zip(jax.tree_util.tree_leaves(w), jax.tree_util.tree_leaves(w_all)):
+            np.testing.assert_array_equal(a, b)  # the observed worlds still move
+
+
 def test_pruned_hypothesis_never_rises():
     checked = 0
     for game in _games(True):
