@@ -3,6 +3,7 @@ frames per action, a handful of episodes). In-process calls share compiled progr
 
 import dataclasses
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -302,6 +303,33 @@ def test_reproduce_compile_cache_folder(tmp_path, monkeypatch):
         workers._init_worker(None)  # None: JAX's own setting stays
         assert jax.config.jax_compilation_cache_dir == str(tmp_path / "c")
     finally:
+        jax.config.update("jax_compilation_cache_dir", before)
+
+
+def test_workers_keep_to_their_own_cpus():
+    """run_pool's pinning: worker i of J keeps to the i-th equal share of the pool's CPUs (none
+    when there are fewer CPUs than jobs); the initializer applies it to its own process."""
+    import multiprocessing
+
+    from experiments import workers
+
+    assert workers.worker_cpus(0, 2, [0, 1]) == {0}
+    assert workers.worker_cpus(1, 2, [1, 0]) == {1}
+    assert workers.worker_cpus(2, 2, [0, 1]) == {0}  # a replacement worker
+    assert workers.worker_cpus(1, 2, range(16)) == set(range(8, 16))
+    assert workers.worker_cpus(0, 3, [0, 1]) is None
+    assert workers.worker_cpus(0, 1, [0, 1]) == {0, 1}
+    mine = sorted(os.sched_getaffinity(0))
+    counter = multiprocessing.get_context("spawn").Value("i", 0)
+    before = jax.config.jax_compilation_cache_dir
+    try:
+        workers._init_worker(before, counter, 1, mine)  # one job: all of this process's CPUs
+        assert sorted(os.sched_getaffinity(0)) == mine and counter.value == 1
+        if len(mine) >= 2:
+            workers._init_worker(before, counter, 2, mine)  # the second of two: the top half
+            assert sorted(os.sched_getaffinity(0)) == mine[len(mine) // 2:]
+    finally:
+        os.sched_setaffinity(0, mine)
         jax.config.update("jax_compilation_cache_dir", before)
 
 
