@@ -116,14 +116,35 @@ _TABLE_ROWS = 64  # conditions are padded to a multiple of this: both splits sha
 def passive_table(cfg_world: WorldConfig, cfg_obs: O.ObserverConfig, pos, vel, masses,
                   forces) -> ResetTable:
     """observe_passive for N conditions at once: pos, vel [N, 4, 2], masses [N, 4], forces
-    [N, 4, 4] -> ResetTable [N]."""
+    [N, 4, 4] -> ResetTable [N]. Concrete arrays only (it runs eagerly, also when called while
+    a program is being traced)."""
     n = pos.shape[0]
     rows = -(-n // _TABLE_ROWS) * _TABLE_ROWS
-    pad = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], rows - n, 0)])  # noqa: E731
-    world, observation = _passive_table(cfg_world, cfg_obs, pad(pos), pad(vel), pad(masses),
-                                        pad(forces))
-    return ResetTable(world=jax.tree_util.tree_map(lambda a: a[:n], world),
-                      observation=observation[:n])
+    pad = lambda a: np.concatenate([a, np.repeat(a[-1:], rows - n, 0)])  # noqa: E731
+    args = tuple(pad(np.asarray(a, np.float32)) for a in (pos, vel, masses, forces))
+    program = _passive_program(cfg_world, cfg_obs, rows)
+    with jax.ensure_compile_time_eval():  # inside a trace: run it now, not in the traced program
+        world, observation = program(*args)
+        return ResetTable(world=jax.tree_util.tree_map(lambda a: a[:n], world),
+                          observation=observation[:n])
+
+
+@functools.lru_cache(maxsize=None)
+def _passive_program(cfg_world: WorldConfig, cfg_obs: O.ObserverConfig, rows: int):
+    """The compiled passive-table program for ``rows`` conditions: one per setting and process.
+
+    Compiled ahead of time from abstract shapes, so that every caller gets the same program
+    wherever it first needs it. Called directly, ``_passive_table`` was compiled again for a
+    table first needed inside a trace (training's vmapped reset) and again outside one
+    (evaluation): the same shapes and settings, two entries in JAX's caches, about 22 s of
+    physics compile each on one core. It is lowered under ``jax.ensure_compile_time_eval``, as
+    the tables always were computed (the program that folds constants while tracing; its
+    results differ from the unfolded program's in the last bits)."""
+    shapes = [jax.ShapeDtypeStruct(s, jnp.float32)
+              for s in ((rows, N_PUCKS, 2), (rows, N_PUCKS, 2), (rows, N_PUCKS),
+                        (rows, N_PUCKS, N_PUCKS))]
+    with jax.ensure_compile_time_eval():
+        return _passive_table.lower(cfg_world, cfg_obs, *shapes).compile()
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
@@ -405,9 +426,8 @@ class PhysimEnv(Env):
         if self._table is None and self._root is not self:
             self._table = self._root._reset_table()  # computed once for the copies too
         if self._table is None:
-            with jax.ensure_compile_time_eval():
-                self._table = passive_table(self._cfg_world, self._cfg_obs, self._pos,
-                                            self._vel, self._masses, self._forces)
+            self._table = passive_table(self._cfg_world, self._cfg_obs, self._pos, self._vel,
+                                        self._masses, self._forces)
         return self._table
 
     def _action_index(self, action) -> jax.Array:
