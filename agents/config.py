@@ -70,6 +70,9 @@ class TrainConfig:
     # the per-action advantage table A_joint (False: the "actions"/"near" head scores an
     # action by its features alone; agents.networks.BeliefQNetwork)
     belief_table: bool = True
+    # width of the per-action scorer of the "actions" / "near" / "sense" heads (the MLP on
+    # W h + U phi(s, a))
+    belief_action_hidden: int = 64
     # what the learner regresses on: "realized" (the environment's reward) or "expected"
     # (the taken action's expected reward under the belief before it, from K =
     # expected_truths truths drawn from that belief: physim.expected_gain); the episode's
@@ -114,7 +117,8 @@ class TrainConfig:
             raise ValueError(f"unknown preset {self.preset!r}: expected one of {PRESETS}")
         for name in ("episodes", "n_envs", "batch_size", "updates_per_step", "eps_every",
                      "target_every", "n_frames", "resync_frames", "chunk_episodes",
-                     "rqn_hidden", "belief_width", "belief_layers", "expected_truths"):
+                     "rqn_hidden", "belief_width", "belief_layers", "expected_truths",
+                     "belief_action_hidden"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"TrainConfig.{name} must be an int >= 1, got {v!r}")

@@ -40,7 +40,7 @@ def create_train_state(cfg, key: jax.Array, obs_size: int) -> QTrainState:
     """Fresh parameters (from ``key``), Adam(cfg.learning_rate), target = online copy."""
     net = make_network(cfg.model, cfg.rqn_hidden, cfg.n_frames, cfg.q_init, cfg.obs_norm,
                        (cfg.belief_width,) * cfg.belief_layers, cfg.belief_frames,
-                       cfg.belief_head, cfg.belief_table)
+                       cfg.belief_head, cfg.belief_table, cfg.belief_action_hidden)
     params = net.init(key, jnp.zeros((obs_size,), jnp.float32))
     ts = QTrainState.create(apply_fn=net.apply, params=params, tx=_adam(cfg.learning_rate),
                             target_params=params)

@@ -202,21 +202,22 @@ def make_network(model: str, rqn_hidden: int = 16, n_frames: int = 40,
                  q_init: float = 0.0, obs_norm: bool = False,
                  belief_hidden: Sequence[int] = (256, 256),
                  belief_frames: bool = False, belief_head: str = "actions",
-                 belief_table: bool = True) -> nn.Module:
+                 belief_table: bool = True, belief_action_hidden: int = 64) -> nn.Module:
     """The Q-network of a model name in :data:`MODELS` (ValueError otherwise). One instance
     per setting (the same one for "mlp" and "mlp_target"), so its ``apply`` keys compile
     caches."""
     return _make_network(program_model(model), rqn_hidden, n_frames, q_init, obs_norm,
-                         tuple(belief_hidden), belief_frames, belief_head, belief_table)
+                         tuple(belief_hidden), belief_frames, belief_head, belief_table,
+                         belief_action_hidden)
 
 
 @functools.lru_cache(maxsize=None)
 def _make_network(model, rqn_hidden, n_frames, q_init, obs_norm, belief_hidden, belief_frames,
-                  belief_head, belief_table) -> nn.Module:
+                  belief_head, belief_table, belief_action_hidden) -> nn.Module:
     if model == "belief":
         return BeliefQNetwork(frames_size=n_frames * 16, hidden=tuple(belief_hidden),
                               use_frames=belief_frames, head=belief_head, q_init=q_init,
-                              table=belief_table)
+                              table=belief_table, action_hidden=belief_action_hidden)
     if model == "rqn":
         return RQNetwork(hidden=rqn_hidden, n_frames=n_frames, q_init=q_init, obs_norm=obs_norm)
     return MLPQNetwork(q_init=q_init, obs_norm=obs_norm)

@@ -87,6 +87,20 @@ def test_belief_part_equals_posterior_summary(task):
     assert np.abs(p_mass - 1 / m).max() > 1e-3
 
 
+def test_action_scorer_width_is_a_setting():
+    """belief_action_hidden sets the width of the per-action scorer (the layers on
+    W h + U phi(s, a)), and the network still scores one action as its row of all 645."""
+    cfg = _tiny_cfg(belief_action_hidden=24)
+    ts = dqn.create_train_state(cfg, jax.random.PRNGKey(0), make_env(cfg).observation_size)
+    widths = {leaf.shape[-1] for leaf in jax.tree_util.tree_leaves(ts.params) if leaf.ndim == 2}
+    assert 24 in widths and 64 not in widths
+    obs = jax.random.uniform(jax.random.PRNGKey(1), (3, make_env(cfg).observation_size))
+    q = ts.apply_fn(ts.params, obs)
+    a = jnp.array([0, 300, 644])
+    np.testing.assert_allclose(ts.apply_fn(ts.params, obs, a), q[jnp.arange(3), a], rtol=1e-5,
+                               atol=1e-6)
+
+
 def test_observation_errors():
     with pytest.raises(ValueError, match="unknown observation"):
         PhysimEnv("mass", observation="pixels")
@@ -94,6 +108,8 @@ def test_observation_errors():
         make_config("belief", belief_head="attention")
     with pytest.raises(ValueError, match="belief_layers"):
         make_config("belief", belief_layers=0)
+    with pytest.raises(ValueError, match="belief_action_hidden"):
+        make_config("belief", belief_action_hidden=0)
     net = make_network("belief", n_frames=10)
     with pytest.raises(ValueError, match="frames\\+belief"):
         net.init(jax.random.PRNGKey(0), jnp.zeros((160,)))
