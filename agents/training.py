@@ -260,9 +260,25 @@ def make_chunk_fn(cfg, env, n_seeds: Optional[int] = None, layout: Optional[Layo
     jitted = _chunk_fn(shared, env.program_key, n_seeds, layout)
     args = lambda target: (target, env.target_index,  # noqa: E731
                            np.bool_(not uses_target_network(cfg.model)))
-    call = lambda carry, target: jitted(carry, args(target))  # noqa: E731
-    call.lower = lambda carry, target: jitted.lower(carry, args(target))
+    place = _commit if layout.mesh is None else (lambda carry: carry)
+    call = lambda carry, target: jitted(place(carry), args(target))  # noqa: E731
+    call.lower = lambda carry, target: jitted.lower(place(carry), args(target))
     return call
+
+
+def _commit(carry):
+    """The carry's uncommitted arrays (a fresh :func:`init_carry`'s) committed to the device
+    they are on, nothing moved. A committed argument lowers to another program than an
+    uncommitted one (its sharding is part of the program), and ``experiments.train``
+    commits its carry, as a restored checkpoint and every chunk's output are: so a carry
+    built by hand and the CLI's share one compiled program (measured: two compiles of
+    about 25 s each on a 4 x 4 space before this)."""
+    def one(x):
+        if isinstance(x, jax.Array) and not isinstance(x, jax.core.Tracer) \
+                and not x.committed:
+            return jax.device_put(x, next(iter(x.devices())))
+        return x
+    return jax.tree.map(one, carry)
 
 
 @functools.lru_cache(maxsize=16)

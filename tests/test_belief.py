@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from agents import dqn, replay as rb
+from agents import dqn, training
 from agents.action_features import (N_FEATURES, N_NEAR_FEATURES, N_SENSE_FEATURES,
                                     action_features, n_features)
 from agents.config import TrainConfig, make_config, make_env, training_env
@@ -260,21 +260,17 @@ def test_sensitivity_features_follow_the_likelihood():
 
 
 def test_loss_falls_on_a_tiny_configuration():
-    """Real transitions from the tiny belief environment (random actions); 150 Adam steps on
-    them bring the TD loss well below its start."""
+    """Real transitions from the tiny belief environment: one training chunk of two
+    episodes fills the replay buffer (the same compiled program as the CLI runs below);
+    150 Adam steps from fresh parameters on those transitions bring the TD loss well below
+    its start."""
     cfg = _tiny_cfg(learning_rate=1e-3)
     env = make_env(cfg)
-    state = jax.vmap(env.reset_to)(jnp.arange(8))
-    keys = jax.random.split(jax.random.PRNGKey(0), 4)
-    step = jax.jit(jax.vmap(env.step))
-    batches = []
-    for k in keys:
-        a = jax.random.randint(k, (8,), 0, 645)
-        nxt = step(state, a)
-        batches.append(rb.Transitions(obs=state.obs, action=a, reward=nxt.reward,
-                                      next_obs=nxt.obs, done=nxt.done))
-        state = nxt
-    batch = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *batches)
+    chunk = training.make_chunk_fn(cfg, env)
+    carry, _ = chunk(training.init_carry(cfg, env, jax.random.PRNGKey(0)), jnp.int32(2))
+    n = int(carry.replay.size)
+    assert n >= 8
+    batch = jax.tree_util.tree_map(lambda x: x[:n], carry.replay.data)
     assert float(jnp.std(batch.reward)) > 0.01
     ts = dqn.create_train_state(cfg, jax.random.PRNGKey(1), env.observation_size)
     update = jax.jit(lambda ts: dqn.update(cfg, ts, batch))

@@ -3,8 +3,6 @@ command line at tiny settings (4 x 4 hypotheses, 10 frames per action: one compi
 gif and the mp4 together) and its usage errors."""
 
 import json
-import subprocess
-import sys
 
 import imageio.v2 as imageio_v2
 import imageio.v3 as iio
@@ -191,12 +189,12 @@ def test_usage_errors_exit_2_before_any_compile(argv, tmp_path, monkeypatch, cap
 
 
 @pytest.mark.parametrize("name", ["x.avi", "x"])
-def test_unknown_extension_exits_2(name, tmp_path):
-    p = subprocess.run([sys.executable, "-m", "experiments.render", "--model", "random",
-                        "--task", "mass", "--condition", "0", "--out", name], cwd=tmp_path,
-                       capture_output=True, text=True, timeout=120)
-    assert p.returncode == 2, p.stderr
-    assert "error:" in p.stderr.strip().splitlines()[-1]
+def test_unknown_extension_exits_2(name, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as e:
+        render.main(["--model", "random", "--task", "mass", "--condition", "0", "--out", name])
+    assert e.value.code == 2
+    assert "error:" in capsys.readouterr().err.strip().splitlines()[-1]
     assert list(tmp_path.iterdir()) == []
 
 

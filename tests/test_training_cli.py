@@ -183,13 +183,20 @@ def test_evaluate_random_on_train_split(tmp_path):
     ("experiments.reproduce", ["--quick", "--full", "--out", "x"]),
     ("experiments.reproduce", ["--out", "x", "--hypotheses", "small:2"]),
 ])
-def test_usage_errors_exit_2(module, args, tmp_path):
-    p = subprocess.run([sys.executable, "-m", module, *args], cwd=tmp_path,
-                       capture_output=True, text=True, timeout=120)
-    assert p.returncode == 2, p.stderr
-    last = p.stderr.strip().splitlines()[-1]
+def test_usage_errors_exit_2(module, args, tmp_path, monkeypatch, capsys):
+    """In process (a subprocess per case cost about 5 s of imports each;
+    tests/test_cli_output.py runs the train CLI as a command): SystemExit(2), an argparse
+    error line last, nothing created, and no compilation cache folder set on the way."""
+    import importlib
+    monkeypatch.chdir(tmp_path)
+    cache = jax.config.jax_compilation_cache_dir
+    with pytest.raises(SystemExit) as e:
+        importlib.import_module(module).main(args)
+    assert e.value.code == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
     assert "error:" in last
     assert not (tmp_path / "x").exists()
+    assert jax.config.jax_compilation_cache_dir == cache
 
 
 def test_set_reads_bools_both_ways(tmp_path):
