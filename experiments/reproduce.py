@@ -51,7 +51,7 @@ from pathlib import Path
 from typing import Optional
 
 from agents.config import PRESETS, default_episodes, default_preset
-from agents.networks import PAPER_MODELS
+from agents.networks import PAPER_MODELS, program_model
 from experiments import figures, findings, report, runs
 from experiments.workers import run_module, run_pool
 from physim.observer import TARGETS
@@ -230,15 +230,19 @@ def job_order(out: Path, scale: Scale) -> list[tuple]:
     Training first, longest first (the belief agent, then the paper's models), each model's
     two tasks :func:`staggered`; models already trained on both tasks go before the rest
     (their jobs only evaluate, if that: a job that ends at once would otherwise start a
-    model's force job beside its mass job); then the baselines and the decision cost."""
+    model's force job beside its mass job); then the baselines and the decision cost,
+    except that the first baseline job goes second: it needs the test split's reset table
+    and the first training job the training split's, where two training jobs side by side
+    would each compile that one (about 18 s on the reference space)."""
     order = (("belief",) if scale.belief else ()) + ("rqn", "mlp", "mlp_target")
     done = tuple(m for m in order if not scale.train or all(
         _n_rows(d / "metrics.jsonl") >= scale.episodes_of(m)
         for t in TARGETS for d in seed_dirs(out, t, m, scale.seeds)))
     work = [(train_job, t, m) for t, m in
             staggered(done) + staggered(tuple(m for m in order if m not in done))]
-    work += [(baseline_job, t, p) for t, p in
-             staggered((("eig",) if scale.planner else ()) + ("random",))]
+    base = [(baseline_job, t, p) for t, p in
+            staggered((("eig",) if scale.planner else ()) + ("random",))]
+    work = work[:1] + base[:1] + work[1:] + base[1:]
     if scale.belief and scale.planner and scale.decision_cost:
         work += [(cost_job, t, None) for t in TARGETS]
     return work
@@ -248,9 +252,20 @@ def run_jobs(out: Path, scale: Scale, jobs: int, progress: bool = True,
              compile_cache: Optional[str] = None) -> list[dict]:
     """Every job of :func:`job_order` in ``jobs`` worker processes (spawned: jax must not be
     forked; one training process keeps about one core busy), with ``compile_cache`` as their
-    persistent compilation cache (:func:`compile_cache_dir`)."""
-    return run_pool([(fn, (out, scale, t, x)) for fn, t, x in job_order(out, scale)], jobs,
-                    "reproduce", progress, compile_cache)
+    persistent compilation cache (:func:`compile_cache_dir`). A job waits while one that
+    compiles its programs runs (:func:`job_family`)."""
+    order = job_order(out, scale)
+    return run_pool([(fn, (out, scale, t, x)) for fn, t, x in order], jobs, "reproduce",
+                    progress, compile_cache, families=[job_family(fn, x) for fn, _, x in order])
+
+
+def job_family(fn, name) -> str:
+    """The jobs that share compiled programs: a model's training and evaluation programs
+    (both tasks, and the plain MLP with MLP + target: :func:`agents.networks.program_model`),
+    a baseline policy's play program (both tasks), the decision-cost jobs."""
+    if fn is train_job:
+        return f"train {program_model(name)}"
+    return f"baseline {name}" if fn is baseline_job else "cost"
 
 
 def load_records(out: Path, scale: Scale) -> tuple[dict, dict]:

@@ -16,8 +16,8 @@ import importlib
 import io
 import multiprocessing
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import Callable, Optional, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from typing import Callable, Hashable, Optional, Sequence
 
 from tqdm import tqdm
 
@@ -65,18 +65,39 @@ def _init_worker(compile_cache: Optional[str], counter=None, jobs: int = 0,
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
+def next_job(pending: Sequence[int], families: Sequence[Optional[Hashable]],
+             busy: set) -> int:
+    """Which of the ``pending`` job indices to start next (its position in ``pending``): the
+    first whose family (``families[i]``: jobs that compile the same programs, e.g. a model's
+    two tasks; None: none shared) has no job running, since such a job would compile beside
+    it what it is compiling; the first pending job if every one waits on a running family
+    (a free worker runs something rather than idling)."""
+    for k, i in enumerate(pending):
+        if families[i] is None or families[i] not in busy:
+            return k
+    return 0
+
+
 def run_pool(work: Sequence[tuple[Callable, tuple]], jobs: int, desc: str,
              progress: bool = True, compile_cache: Optional[str] = None,
-             pin: bool = True) -> list[dict]:
+             pin: bool = True,
+             families: Optional[Sequence[Optional[Hashable]]] = None) -> list[dict]:
     """``fn(*args)`` for every (fn, args) of ``work`` (picklable, module-level fns returning
-    dicts with a "job" name), ``jobs`` at a time in the given order; results in completion
-    order, with a tqdm bar over the jobs. ``compile_cache``: a folder for JAX's persistent
+    dicts with a "job" name), ``jobs`` at a time in the given order, except that a job whose
+    family (``families``, one key per job; None: no families) has a job running waits for a
+    later one (:func:`next_job`); results in completion order, with a tqdm bar over the
+    jobs. Two jobs of one family side by side would each compile the same program (the
+    persistent cache only helps the job that starts after the other has compiled it).
+    ``compile_cache``: a folder for JAX's persistent
     compilation cache in the workers (compiled programs shared between them and with later
     pools that use the same folder; None: JAX's own setting). The workers cache every
     program, however quick its compile (unless $JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS
     says otherwise). ``pin``: each worker keeps to its own share of this process's CPUs
     (:func:`worker_cpus`; one core each for two jobs on two cores), so that the workers' XLA
     thread pools do not contend for the same cores (see docs/results/README.md)."""
+    families = [None] * len(work) if families is None else list(families)
+    if len(families) != len(work):
+        raise ValueError(f"{len(families)} families for {len(work)} jobs")
     done = []
     ctx = multiprocessing.get_context("spawn")
     counter = ctx.Value("i", 0) if pin else None
@@ -84,10 +105,18 @@ def run_pool(work: Sequence[tuple[Callable, tuple]], jobs: int, desc: str,
     with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker,
                              initargs=(compile_cache, counter, jobs, cpus)) as pool, tqdm(
             total=len(work), desc=desc, disable=not progress) as bar:
-        futures = [pool.submit(fn, *args) for fn, args in work]
-        for fut in as_completed(futures):
-            r = fut.result()
-            done.append(r)
-            bar.set_postfix_str(r["job"])
-            bar.update()
+        pending, running = list(range(len(work))), {}
+        while pending or running:
+            while pending and len(running) < jobs:
+                busy = {families[i] for i in running.values()}
+                i = pending.pop(next_job(pending, families, busy))
+                fn, args = work[i]
+                running[pool.submit(fn, *args)] = i
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                del running[fut]
+                r = fut.result()
+                done.append(r)
+                bar.set_postfix_str(r["job"])
+                bar.update()
     return done

@@ -96,19 +96,20 @@ def test_epsilon_greedy_rates():
 
 
 def _transitions(n, key):
-    """Transitions of random actions in the tiny environment."""
+    """Transitions of random actions in the tiny environment, one from each of n conditions'
+    first state. Eager steps: their physics is the observer's own compiled program, the
+    one every eager step on this space runs (a jit of the vmapped reset and step compiled
+    a program of its own, about 30 s)."""
     cfg = make_config("paper", **TINY)
     env = make_env(cfg)
-
-    @jax.jit
-    def collect(key):
-        k1, k2 = jax.random.split(key)
-        s = jax.vmap(env.reset)(jax.random.split(k1, n))
-        a = exploration.random_actions(k2, (n,))
-        s2 = jax.vmap(env.step)(s, a)
-        return rb.Transitions(obs=s.obs, action=a, reward=s2.reward, next_obs=s2.obs,
-                              done=s2.done)
-    return collect(key)
+    actions = np.asarray(exploration.random_actions(key, (n,)))
+    rows = []
+    for i, a in enumerate(actions):
+        s = env.reset_to(i % env.n_conditions)
+        s2 = env.step(s, int(a))
+        rows.append(rb.Transitions(obs=s.obs, action=jnp.int32(a), reward=s2.reward,
+                                   next_obs=s2.obs, done=s2.done))
+    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *rows)
 
 
 def test_loss_falls_on_a_fixed_batch():

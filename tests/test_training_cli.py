@@ -351,6 +351,42 @@ def test_reproduce_staggers_each_models_two_tasks():
     assert reproduce.staggered(("random",)) == [("mass", "random"), ("force", "random")]
 
 
+def _timed_job(name, seconds):
+    import time
+    start = time.time()
+    time.sleep(seconds)
+    return {"job": name, "start": start, "end": time.time()}
+
+
+def test_pool_keeps_a_family_apart():
+    """run_pool starts a job beside one of its own family (they compile the same programs)
+    only when nothing else can run; otherwise the next job in order that can."""
+    from experiments.workers import next_job, run_pool
+
+    fam = ["a", "b", "a", None, "b"]
+    assert next_job([0, 1, 2], fam, set()) == 0
+    assert next_job([2, 3, 4], fam, {"a"}) == 1  # 2 waits for its family; 3 has none
+    assert next_job([2, 4], fam, {"a", "b"}) == 0  # every one waits: the first starts
+    work = [(_timed_job, ("a1", 1.0)), (_timed_job, ("a2", 0.1)), (_timed_job, ("c", 0.1))]
+    with pytest.raises(ValueError):
+        run_pool(work, 2, "test", progress=False, families=["a"])
+    got = {r["job"]: r for r in run_pool(work, 2, "test", progress=False,
+                                          families=["a", "a", "c"])}
+    # in order a2 would start beside a1; it starts once c (taken instead) or a1 has ended
+    assert got["a2"]["start"] >= min(got["a1"]["end"], got["c"]["end"])
+    assert got["c"]["start"] < got["a1"]["end"]
+
+
+def test_reproduce_families_and_the_first_baseline_second(tmp_path):
+    scale = reproduce.SCALES["quick"]
+    order = reproduce.job_order(tmp_path, scale)
+    assert [(t, x) for fn, t, x in order[:2]] == [("mass", "belief"), ("mass", "eig")]
+    fam = {(t, x): reproduce.job_family(fn, x) for fn, t, x in order}
+    assert fam["mass", "mlp"] == fam["force", "mlp_target"] != fam["mass", "rqn"]
+    assert fam["mass", "eig"] == fam["force", "eig"] != fam["mass", "random"]
+    assert len(order) == len(fam) == 12
+
+
 def test_reproduce_runs_trained_models_first(tmp_path):
     """A model already trained on both tasks (its metrics rows all there) goes first, so
     that its quick jobs do not start another model's force job beside its mass job."""
