@@ -231,9 +231,10 @@ def job_order(out: Path, scale: Scale) -> list[tuple]:
     two tasks :func:`staggered`; models already trained on both tasks go before the rest
     (their jobs only evaluate, if that: a job that ends at once would otherwise start a
     model's force job beside its mass job); then the baselines and the decision cost,
-    except that the first baseline job goes second: it needs the test split's reset table
-    and the first training job the training split's, where two training jobs side by side
-    would each compile that one (about 18 s on the reference space)."""
+    except that the first baseline job (the planner's mass games, among the longest jobs)
+    goes second, beside the first training job. (Both still compile the reset-table program
+    at once, about 20 s each: the two splits pad to one shape. The order was measured only
+    together with :func:`job_family`'s families, not alone.)"""
     order = (("belief",) if scale.belief else ()) + ("rqn", "mlp", "mlp_target")
     done = tuple(m for m in order if not scale.train or all(
         _n_rows(d / "metrics.jsonl") >= scale.episodes_of(m)
