@@ -5,6 +5,8 @@
     python -m experiments.evaluate --model eig --task T --seed S [--top-k K] [--candidates C]
         [--truths {top,sample}] [--split test] --out OUT
     python -m experiments.evaluate --model random_mouse --task T --seed S [--split test] --out OUT
+    python -m experiments.evaluate --run DIR [DIR ...] --search N [--search-hypotheses M]
+        [--split test] [--out OUT]
 
 The first plays the greedy policy of the trained run in DIR (its last checkpoint; several runs
 of one configuration, e.g. the seeds of ``train --seeds K``, share one compiled program); the second
@@ -15,6 +17,13 @@ condition, actions, target_bits and mismatched_bits (lists, one entry per action
 nearest_start and nearest_end (the distance from the controlled puck to its nearest other
 puck at the start and end of each action; null when no puck is controlled), done_step,
 solved; then prints a one-line JSON summary per run. Usage errors exit with code 2.
+
+``--search N`` plays a trained Q-network run (the belief agent's, for example) with
+:func:`agents.search.search_policy` instead of its greedy argmax: the network's N best actions,
+each simulated over the M most probable hypotheses (``--search-hypotheses``, default 32) with
+the most probable one as the truth, the best by that expected gain played. Its games go to
+``DIR/search/eval.jsonl`` (or ``OUT/eval.jsonl``), so the greedy games in ``DIR/eval.jsonl``
+stay as they are.
 
 The free-mouse task (docs/mouse.md): a ``--run`` of ``experiments.train_mouse`` (its
 config.json says ``"kind": "mouse_ppo"``) plays brax's deterministic policy of its latest
@@ -35,7 +44,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from agents import evaluation, mouse_evaluation, mouse_ppo, planner, training
+from agents import evaluation, mouse_evaluation, mouse_ppo, planner, search, training
 from agents.config import TrainConfig, make_config, make_env, training_env
 from experiments import runs
 from physim.conditions import SPLITS
@@ -111,6 +120,12 @@ def main(argv=None):
                     help="with --model eig: candidate actions per step (C, 645 = all)")
     ap.add_argument("--truths", choices=planner.TRUTH_MODES,
                     default=planner.PlannerConfig.truths, help="with --model eig")
+    ap.add_argument("--search", type=int, metavar="N",
+                    help="with --run: play the network's N best actions by a simulation over "
+                         "the most probable hypotheses (agents.search) instead of its argmax")
+    ap.add_argument("--search-hypotheses", type=int, metavar="M",
+                    default=search.SearchConfig.hypotheses,
+                    help="with --search: hypotheses simulated per proposal")
     ap.add_argument("--obs-clip", type=float, default=None,
                     help="with --run of a mouse run: clip its normalised inputs to +-X "
                          "instead of what it trained with")
@@ -124,6 +139,13 @@ def main(argv=None):
             ap.error(f"--{name.replace('_', '-')} must be >= 0")
     if (args.run is None) == (args.model is None):
         ap.error("give exactly one of --run DIR or --model {random,eig,random_mouse}")
+    if args.search is not None:
+        if args.run is None:
+            ap.error("--search plays a trained run: give --run DIR")
+        try:
+            search.SearchConfig(proposals=args.search, hypotheses=args.search_hypotheses)
+        except ValueError as e:
+            ap.error(f"--search: {e}")
     if args.run is not None:
         if args.out is not None and len(args.run) > 1:
             ap.error("--out works with a single --run (each run's eval.jsonl goes into it)")
@@ -134,6 +156,8 @@ def main(argv=None):
         for d in args.run:
             try:
                 if mouse_ppo.is_mouse_run(d):
+                    if args.search is not None:
+                        ap.error(f"--search plays a Q-network run; {d} is a mouse run")
                     cfg, brax_policy = mouse_ppo.load_policy(d, obs_clip=args.obs_clip,
                                                              obs_min_std=args.obs_min_std)
                     jobs.append((cfg, mouse_evaluation.brax_policy(brax_policy),
@@ -142,10 +166,19 @@ def main(argv=None):
                         print(json.dumps(dict(run=str(d), obs_clip=cfg.obs_clip,
                                               obs_min_std=cfg.obs_min_std)))
                     continue
-                cfg, policy = load_policy(d)
+                if args.search is None:
+                    cfg, policy = load_policy(d)
+                    out, name = d if args.out is None else args.out, cfg.model
+                else:
+                    cfg, ts = load_train_state(d)
+                    policy = search.search_policy(make_env(cfg, args.split), ts.apply_fn,
+                                                  ts.params, proposals=args.search,
+                                                  hypotheses=args.search_hypotheses)
+                    out = d / "search" if args.out is None else args.out
+                    name = f"{cfg.model}+search"
             except (FileNotFoundError, ValueError) as e:
                 ap.error(f"--run: {e}")
-            jobs.append((cfg, policy, d if args.out is None else args.out, cfg.model))
+            jobs.append((cfg, policy, out, name))
     else:
         if args.task is None:
             ap.error(f"--model {args.model} needs --task")
@@ -175,6 +208,7 @@ def main(argv=None):
     for cfg, policy, out, name in jobs:
         play = evaluate_mouse if isinstance(cfg, mouse_ppo.MousePPOConfig) else evaluate
         rows = play(cfg, policy, args.split, args.seed)
+        out.mkdir(parents=True, exist_ok=True)
         runs.atomic_write_text(out / "eval.jsonl", runs.jsonl_text(rows))
         print(json.dumps(dict(model=name, task=cfg.task, split=args.split, **summary(rows))))
     return 0

@@ -34,10 +34,10 @@ from physim.actions import EASING_NAMES, N_OBJECTS, N_STRAIGHT, QUADRANT_SIGNS, 
 
 DPI = 80
 COLORS = dict(mlp="tab:blue", mlp_target="tab:orange", rqn="tab:green", random="tab:gray",
-              eig="tab:purple", belief="tab:red")
+              eig="tab:purple", belief="tab:red", belief_search="tab:brown")
 LABELS = dict(mlp="MLP", mlp_target="MLP + target", rqn="RQN", random="random",
-              eig="EIG planner", belief="belief")
-SIDE_BY_SIDE = ("random", "mlp", "mlp_target", "rqn", "belief", "eig")
+              eig="EIG planner", belief="belief", belief_search="belief + search")
+SIDE_BY_SIDE = ("random", "mlp", "mlp_target", "rqn", "belief", "belief_search", "eig")
 """The policies of the side-by-side table and figure, in their order."""
 DIRECTION_NAMES = STRAIGHT_NAMES + tuple(
     f"({'+' if sx > 0 else '-'}x,{'+' if sy > 0 else '-'}y)" for sx, sy in QUADRANT_SIGNS)

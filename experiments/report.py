@@ -167,15 +167,20 @@ def _section_agents(f: dict) -> list[str]:
            "(Figure: `figures/agents.png`).", "", *side_by_side_table(f), ""]
     cost = f.get("decision_cost", {})
     if cost:
+        searched = all("search_s" in c for c in cost.values())
         out += ["Wall time per decision, one game, timed in one process "
                 "(`experiments.decision_cost`, medians): the belief network's forward pass "
-                "and argmax against the planner's scoring alone.", "",
-                "| task | belief network | planner (K, C) | planner / network |",
-                "|---|---|---|---|"]
+                "and argmax" + (", the search policy (network and simulation)"
+                                if searched else "") + " against the planner's scoring alone.",
+                "", "| task | belief network | planner (K, C) | planner / network |"
+                + (" belief + search | planner / search |" if searched else ""),
+                "|---|---|---|---|" + ("---|---|" if searched else "")]
         for task, c in cost.items():
-            out.append(f"| {task} | {c['policy_s'] * 1e3:.3f} ms | {c['planner_s']:.2f} s "
-                       f"({c['planner_top_k']}, {c['planner_candidates']}) | "
-                       f"{c['ratio']:.0f}x |")
+            row = (f"| {task} | {c['policy_s'] * 1e3:.3f} ms | {c['planner_s']:.2f} s "
+                   f"({c['planner_top_k']}, {c['planner_candidates']}) | {c['ratio']:.0f}x |")
+            if searched:
+                row += f" {c['search_s'] * 1e3:.1f} ms | {c['search_ratio']:.0f}x |"
+            out.append(row)
         out.append("")
     return out
 

@@ -63,6 +63,11 @@ that the quick reproduction stays under 10 minutes: at 100 episodes with the pre
 updates per step, ``make run`` from a fresh clone took 617 s)."""
 
 
+SEARCH_PROPOSALS = 8
+"""Proposals of the belief agent's search games (``evaluate --search``, over its default 32
+hypotheses; docs/agents.md, "Belief + search")."""
+
+
 @dataclasses.dataclass(frozen=True)
 class Scale:
     """How big a reproduction is."""
@@ -87,6 +92,9 @@ class Scale:
     belief_episodes: Optional[int] = None
     # time one decision of the belief network against the planner's scoring (--full)
     decision_cost: bool = True
+    # the belief runs also play their test games with agents.search: the network's this many
+    # best actions simulated over SEARCH_HYPOTHESES hypotheses (0: not)
+    search: int = SEARCH_PROPOSALS
 
     def models(self) -> tuple[str, ...]:
         """The trained models of this reproduction, in the report's order."""
@@ -161,8 +169,18 @@ def train_job(out: Path, scale: Scale, task: str, model: str) -> dict:
     todo = [d for d in dirs if _stale(d / "eval.jsonl", d / "metrics.jsonl")]
     if todo:
         run_module(["experiments.evaluate", "--split", "test", "--run", *map(str, todo)])
+    todo = [d for d in dirs if model == "belief" and scale.search
+            and _stale(search_file(d), d / "metrics.jsonl")]
+    if todo:  # into DIR/search/eval.jsonl
+        run_module(["experiments.evaluate", "--split", "test", "--search", str(scale.search),
+                    "--run", *map(str, todo)])
     return dict(job=f"train {task} {model}", train_s=round(t1 - t0, 1) if trained else None,
                 eval_s=round(time.perf_counter() - t1, 1))
+
+
+def search_file(seed_dir: Path) -> Path:
+    """The search games of a belief run (``evaluate --search`` without ``--out``)."""
+    return seed_dir / "search" / "eval.jsonl"
 
 
 def baseline_job(out: Path, scale: Scale, task: str, policy: str) -> dict:
@@ -198,9 +216,10 @@ def cost_job(out: Path, scale: Scale, task: str, _=None) -> dict:
     t0 = time.perf_counter()
     f = cost_file(out, task)
     if not f.exists():
+        search = ["--search", str(scale.search)] if scale.search else []
         run_module(["experiments.decision_cost", "--task", task, "--top-k",
                     str(scale.planner_top_k), "--candidates", str(scale.planner_candidates),
-                    *scale.env_args(), "--out", str(f)])
+                    *search, *scale.env_args(), "--out", str(f)])
     return dict(job=f"decision cost {task}", eval_s=round(time.perf_counter() - t0, 1))
 
 
@@ -279,6 +298,8 @@ def load_records(out: Path, scale: Scale) -> tuple[dict, dict]:
             dirs = seed_dirs(out, t, m, scale.seeds)
             metrics[t][m] = [runs.read_jsonl(d / "metrics.jsonl") for d in dirs]
             games[t][m] = [runs.read_jsonl(d / "eval.jsonl") for d in dirs]
+            if m == "belief" and scale.search:
+                games[t]["belief_search"] = [runs.read_jsonl(search_file(d)) for d in dirs]
         if scale.planner:
             games[t]["eig"] = [runs.read_jsonl(baseline_dir(out, t, "eig", 0) / "eval.jsonl")]
         games[t]["random"] = [runs.read_jsonl(baseline_dir(out, t, "random", s) / "eval.jsonl")
@@ -308,7 +329,8 @@ def draw_figures(out: Path, metrics: dict, games: dict, threshold: float) -> dic
     figures.loss_curves(fig / "fig3c.png", metrics)
     paths["fig3c"] = "figures/fig3c.png"
     test = {t: {p: [g for rows in games[t][p] for g in rows]
-                for p in ("mlp", "mlp_target", "rqn", "belief", "random", "eig")
+                for p in ("mlp", "mlp_target", "rqn", "belief", "belief_search", "random",
+                          "eig")
                 if p in games[t]}
             for t in TARGETS}
     figures.cumulative_reward(fig / "fig3d.png", test, threshold)

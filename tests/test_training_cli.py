@@ -250,6 +250,8 @@ def test_reproduce_analysis_writes_figures_stats_report(run4, tmp_path):
             d.mkdir(parents=True)
             shutil.copy(run4 / "metrics.jsonl", d)
             shutil.copy(games / "eval.jsonl", d)
+        reproduce.search_file(d).parent.mkdir()  # the belief run's search games
+        shutil.copy(games / "eval.jsonl", reproduce.search_file(d))
         for p in ("random", "random_train"):
             d = reproduce.baseline_dir(out, t, p, 0)
             d.mkdir(parents=True)
@@ -284,12 +286,13 @@ def test_reproduce_analysis_writes_figures_stats_report(run4, tmp_path):
     loss = [r["loss"] for r in read_jsonl(run4 / "metrics.jsonl")]
     assert stats["tasks"]["mass"]["loss"]["rqn"]["last_mean"] == pytest.approx(loss[-1])
     side = stats["tasks"]["mass"]["side_by_side"]
-    assert set(side) == {"mlp", "mlp_target", "rqn", "belief", "random"}
+    assert set(side) == {"mlp", "mlp_target", "rqn", "belief", "belief_search", "random"}
     done = [g["done_step"] for g in rows]
     assert side["belief"]["done_step"]["mean"] == pytest.approx(np.mean(done))
     assert side["belief"]["bits_after"]["1"] == pytest.approx(
         np.mean([g["target_bits"][0] for g in rows]))
     assert "## The agents side by side" in report and "| mass | belief |" in report
+    assert "| mass | belief + search |" in report
 
 
 def test_reproduce_compile_cache_folder(tmp_path, monkeypatch):
