@@ -12,7 +12,8 @@ conditions, times one decision of the belief network against the planner's scori
 (``experiments.decision_cost``; ``--full`` or ``--decision-cost``), and writes into DIR:
 
 * ``runs/<task>_<model>/seed_<s>/``: the training runs (config, metrics.jsonl, checkpoint) and
-  their test games (``eval.jsonl``); ``baselines/<task>_{random,random_train,eig}/...``: the
+  their test games (``eval.jsonl``; a belief run also ``search/eval.jsonl``, its games with
+  ``evaluate --search`` :data:`SEARCH_PROPOSALS`, the row "belief + search"); ``baselines/<task>_{random,random_train,eig}/...``: the
   baselines' games (random on the training conditions draws the Figure 3a/b baseline);
 * ``reproduce.json``: the settings, the wall time of the call and of each job, and the same of
   every earlier call into DIR (``earlier_calls``; the report lists them);
