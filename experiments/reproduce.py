@@ -2,7 +2,7 @@
 
     python -m experiments.reproduce [--quick | --full] --out DIR [--jobs J]
         [--episodes N] [--seeds K] [--preset {paper,fast}] [--no-planner]
-        [--belief-episodes N] [--no-belief] [--no-compile-cache]
+        [--belief-episodes N] [--no-belief] [--no-search] [--no-compile-cache]
 
 Trains the paper's three models (MLP, MLP + target network, RQN) and the belief-aware agent
 (model ``belief``, its own preset and budget) on both tasks (``experiments.train``, one
@@ -395,6 +395,8 @@ def main(argv=None):
                     help="the belief agent's training episodes (quick: "
                          f"{QUICK_BELIEF_EPISODES}; full: its preset's default)")
     ap.add_argument("--no-belief", action="store_true", help="skip the belief agent")
+    ap.add_argument("--no-search", action="store_true",
+                    help="do not play the belief runs with search (agents.search)")
     ap.add_argument("--decision-cost", action="store_true",
                     help="time the belief network's decision against the planner's (always "
                          "in --full)")
@@ -423,6 +425,8 @@ def main(argv=None):
         over["planner"] = False
     if args.no_belief:
         over["belief"] = False
+    if args.no_search:
+        over["search"] = 0
     if args.decision_cost:
         over["decision_cost"] = True
     if args.no_train:
