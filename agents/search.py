@@ -161,7 +161,8 @@ def search_policy(env, apply_fn, network_params, proposals: int = SearchConfig.p
     """The search policy on ``env`` (a physim.env.PhysimEnv) for a Q-network ``apply_fn``
     (e.g. a trained belief run's ``ts.apply_fn``) at ``network_params``.
 
-    ValueError for bad settings (e.g. hypotheses > H), before anything is traced.
+    M is at most the space's H (:meth:`SearchConfig.on_space`). ValueError for bad settings
+    (e.g. proposals < 1, or top_k > H), before anything is traced.
     """
     space = O.space_arrays(env.space)
     cfg = SearchConfig(proposals=proposals, hypotheses=hypotheses,
