@@ -361,6 +361,12 @@ class PhysimEnv(Env):
     def n_conditions(self) -> int:
         return self._n_conditions
 
+    def start_world(self, condition: int) -> PuckState:
+        """Condition ``condition``'s start state (pos, vel [4, 2]), before its passive window;
+        ValueError unless 0 <= condition < n_conditions."""
+        c = self._conditions.condition(condition)
+        return PuckState(pos=jnp.asarray(c.pos, jnp.float32), vel=jnp.asarray(c.vel, jnp.float32))
+
     @property
     def initial_entropy(self) -> float:
         """Entropy of the uniform prior's target marginal, bits (log2 M or log2 F)."""

@@ -218,6 +218,19 @@ def init_observer(space: Union[HypothesisSpace, SpaceArrays], batch_shape=()) ->
     return _summarise(lp, arrays.n_masses, arrays.n_forces, jnp.zeros(batch_shape, jnp.int32))
 
 
+def belief_from_log_posterior(log_posterior, space: Union[HypothesisSpace, SpaceArrays]
+                              ) -> ObserverState:
+    """The belief with log weights ``log_posterior`` [..., H] (any finite offsets; they are
+    normalised by a log-softmax) and its marginal entropies, as if after no update: for
+    asking what a policy or the planner would do in a belief of one's choosing."""
+    arrays = space_arrays(space)
+    lp = jax.nn.log_softmax(jnp.asarray(log_posterior, jnp.float32), axis=-1)
+    if lp.shape[-1:] != (arrays.size,):
+        raise ValueError(f"log_posterior must end in the space's {arrays.size} hypotheses, "
+                         f"got shape {lp.shape}")
+    return _summarise(lp, arrays.n_masses, arrays.n_forces, jnp.zeros(lp.shape[:-1], jnp.int32))
+
+
 # --- features ----------------------------------------------------------------------------
 
 

@@ -63,7 +63,9 @@ def test_sizes_and_reset(env, rollout):
     np.testing.assert_array_equal(s.info["true_forces"], SPACE.forces[1])
     assert float(s.metrics["target_bits"]) == 0.0 and float(s.metrics["mismatched_bits"]) == 0.0
     # the passive window moved the world: it is not the start state any more
-    assert not np.allclose(s.info["world"].pos, CONDS.pos[0])
+    np.testing.assert_array_equal(env.start_world(0).pos, CONDS.pos[0])
+    np.testing.assert_array_equal(env.start_world(0).vel, CONDS.vel[0])
+    assert not np.allclose(s.info["world"].pos, env.start_world(0).pos)
 
 
 def test_reset_is_the_passive_window_from_a_table():
@@ -205,6 +207,9 @@ def test_bad_input(env, rollout):
         PhysimEnv("mass", space=SPACE, conditions=CONDS, condition=-1)
     with pytest.raises(ValueError):  # a truth outside the space
         PhysimEnv("mass", space=small_space(2, 2), conditions=CONDS)
+    for bad in (3, -1):
+        with pytest.raises(ValueError):
+            env.start_world(bad)
     s = rollout[0]
     for bad in (645, -1, np.int64(700), jnp.int32(645)):
         with pytest.raises(ValueError):

@@ -283,6 +283,26 @@ def test_reference_space_two_actions():
 # --- configuration and bad input ----------------------------------------------------------------
 
 
+def test_belief_from_log_posterior():
+    """Any offset of the log weights gives the same normalised belief; zeros give the prior."""
+    arrays = O.space_arrays(SPACE)
+    prior = O.init_observer(arrays)
+    zero = O.belief_from_log_posterior(np.full(arrays.size, 3.0), SPACE)
+    np.testing.assert_allclose(zero.log_posterior, prior.log_posterior, rtol=1e-6)
+    np.testing.assert_allclose([zero.mass_entropy, zero.force_entropy],
+                               [prior.mass_entropy, prior.force_entropy], rtol=1e-6)
+    lw = np.random.default_rng(0).normal(0.0, 2.0, (3, arrays.size))
+    a, b = O.belief_from_log_posterior(lw, arrays), O.belief_from_log_posterior(lw - 5.0, arrays)
+    np.testing.assert_allclose(np.exp(a.log_posterior).sum(-1), 1.0, rtol=1e-5)
+    np.testing.assert_allclose(a.log_posterior, b.log_posterior, atol=1e-5)
+    lm, _ = O.marginals(a.log_posterior, arrays.n_masses, arrays.n_forces)
+    np.testing.assert_allclose(a.mass_entropy, O.entropy_bits(lm), rtol=1e-6)
+    assert a.mass_entropy.shape == (3,) and int(a.n_updates.sum()) == 0
+    assert float(a.mass_entropy.min()) < 2.0 - 1e-3  # peaked: not the 2-bit prior
+    with pytest.raises(ValueError, match="16 hypotheses"):
+        O.belief_from_log_posterior(np.zeros(15), SPACE)
+
+
 def test_config_validation():
     with pytest.raises(ValueError, match="pooling"):
         O.ObserverConfig(pooling="median")

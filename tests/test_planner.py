@@ -44,21 +44,10 @@ def score(env, cfg, space, belief, world, cursor, actions, key=0):
              jnp.asarray(actions, jnp.int32), jax.random.PRNGKey(key))
 
 
-def belief_from(log_posterior, space):
-    lp = jax.nn.log_softmax(jnp.asarray(log_posterior, jnp.float32))
-    lm, lf = O.marginals(lp, space.n_masses, space.n_forces)
-    return O.ObserverState(log_posterior=lp, mass_entropy=O.entropy_bits(lm),
-                           force_entropy=O.entropy_bits(lf), n_updates=jnp.zeros((), jnp.int32))
-
-
-def start_world(env, i):
-    c = env.conditions
-    return PuckState(pos=jnp.asarray(c.pos[i], jnp.float32), vel=jnp.asarray(c.vel[i], jnp.float32))
-
-
 def peaked_belief(space, seed):
     """A non-uniform posterior: random log weights with a spread of a few nats."""
-    return belief_from(np.random.default_rng(seed).normal(0.0, 2.0, space.size), space)
+    log_weights = np.random.default_rng(seed).normal(0.0, 2.0, space.size)
+    return O.belief_from_log_posterior(log_weights, space)
 
 
 ALL = np.arange(N_ACTIONS)
@@ -77,7 +66,7 @@ def test_gain_never_negative(env):
     space = O.space_arrays(env.space)
     for i, belief in ((0, O.init_observer(space)), (1, peaked_belief(space, 1)),
                       (2, peaked_belief(space, 2))):
-        out = score(env, EXACT, space, belief, start_world(env, i), [0.0, 0.0], ALL)
+        out = score(env, EXACT, space, belief, env.start_world(i), [0.0, 0.0], ALL)
         gain = np.asarray(out["gain"])
         assert gain.shape == (N_ACTIONS,)
         assert np.all(np.isfinite(gain))
@@ -109,7 +98,7 @@ def test_pair_gain_is_the_observers_reward_and_mean_matches(env):
     space = O.space_arrays(env.space)
     n = 256
     for i, seed in ((0, 4), (3, 5)):
-        belief, world = peaked_belief(space, seed), start_world(env, i)
+        belief, world = peaked_belief(space, seed), env.start_world(i)
         out = score(env, EXACT, space, belief, world, [0.0, 0.0], ALL)
         best = int(np.argmax(np.asarray(out["gain"])))
         predicted = float(out["gain"][best])

@@ -20,7 +20,6 @@ from agents import search as S
 from agents.config import make_config, make_env
 from physim import observer as O
 from physim.actions import N_ACTIONS
-from physim.physics.state import PuckState
 
 N_FRAMES = 10
 # actions that grab each puck, and two that grab none
@@ -31,19 +30,6 @@ ACTIONS = np.array([1, 2, 3, 4, 6, 7, 8, 9, 0, 5, 11, 13, 14, 16, 17, 19], np.in
 def env():
     return make_env(make_config("paper", task="mass", hypotheses="small:4x4",
                                 n_frames=N_FRAMES), "test")
-
-
-def _belief(lp, space):
-    lp = jax.nn.log_softmax(jnp.asarray(lp, jnp.float32))
-    lm, lf = O.marginals(lp, space.n_masses, space.n_forces)
-    return O.ObserverState(log_posterior=lp, mass_entropy=O.entropy_bits(lm),
-                           force_entropy=O.entropy_bits(lf), n_updates=jnp.zeros((), jnp.int32))
-
-
-def _world(env, i):
-    c = env.conditions
-    return PuckState(pos=jnp.asarray(c.pos[i], jnp.float32),
-                     vel=jnp.asarray(c.vel[i], jnp.float32))
 
 
 @functools.lru_cache(maxsize=None)
@@ -69,13 +55,14 @@ def test_whole_space_is_the_planners_gain(env, target):
     (the same tie-breaking key), on either target (a traced flag, one program)."""
     space = O.space_arrays(env.space)
     assert space.size == WHOLE.hypotheses
-    belief = _belief(np.random.default_rng(1).normal(0.0, 2.0, space.size), space)
+    belief = O.belief_from_log_posterior(np.random.default_rng(1).normal(0.0, 2.0, space.size),
+                                         space)
     key = jax.random.PRNGKey(3)
     force = jnp.asarray(target == "force")
-    mine = _subset(WHOLE, env._cfg_world, env._cfg_obs)(space, force, belief, _world(env, 0),
+    mine = _subset(WHOLE, env._cfg_world, env._cfg_obs)(space, force, belief, env.start_world(0),
                                                        jnp.asarray(ACTIONS), key)
     theirs = _planner(PLANNER, env._cfg_world, env._cfg_obs)(space, force, belief,
-                                                             _world(env, 0),
+                                                             env.start_world(0),
                                                              jnp.asarray(ACTIONS), key)
     np.testing.assert_allclose(np.asarray(mine["weights"]), np.asarray(theirs["weights"]),
                                rtol=1e-6)
@@ -93,14 +80,14 @@ def test_subset_is_the_most_probable_and_scored_alone(env):
     top = np.argsort(-lp)[:m]
     key = jax.random.PRNGKey(0)
     mine = _subset(S.SearchConfig(proposals=4, hypotheses=m, top_k=1), env._cfg_world,
-                   env._cfg_obs)(space, jnp.asarray(False), _belief(lp, space), _world(env, 1),
-                                 jnp.asarray(ACTIONS), key)
+                   env._cfg_obs)(space, jnp.asarray(False), O.belief_from_log_posterior(lp, space),
+                                 env.start_world(1), jnp.asarray(ACTIONS), key)
     assert np.asarray(mine["hypotheses"]).tolist() == top.tolist()
     only = np.full(space.size, -1e9)
     only[top] = lp[top]
     theirs = _planner(PLANNER, env._cfg_world, env._cfg_obs)(
-        space, jnp.asarray(False), _belief(only, space), _world(env, 1), jnp.asarray(ACTIONS),
-        key)
+        space, jnp.asarray(False), O.belief_from_log_posterior(only, space), env.start_world(1),
+        jnp.asarray(ACTIONS), key)
     np.testing.assert_allclose(np.asarray(mine["gain"]), np.asarray(theirs["gain"]), atol=2e-5)
     assert np.ptp(np.asarray(mine["gain"])) > 1e-3
 
