@@ -203,12 +203,22 @@ def play_game(env, policy, condition: int, key, label: str = "", split: str = ""
         beliefs.append(bel)
         if float(state.done) > 0:
             break
+    return _game(env, split, condition, label, state, obs, cursor, obj,
+                 np.asarray(actions, np.int32), beliefs)
+
+
+def _game(env, split, condition, label, state, obs, cursor, obj, actions, beliefs,
+          **extra) -> Game:
+    """The :class:`Game` of a finished play loop: its per-segment lists stacked, the truth
+    and the drawing's geometry read from ``env``."""
+    import jax
+
     beliefs = jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *beliefs)
     conds = env.conditions
     return Game(
         task=env.target, split=split, condition=int(condition),
         policy=label, pos=np.stack(obs)[..., 2:4], cursor=np.stack(cursor),
-        obj=np.asarray(obj, np.int32), actions=np.asarray(actions, np.int32),
+        obj=np.asarray(obj, np.int32), actions=actions,
         mass_marginal=beliefs["mass"], force_marginal=beliefs["force"],
         mass_entropy=beliefs["mass_h"], force_entropy=beliefs["force_h"],
         target_bits=beliefs["bits"], true_masses=np.asarray(conds.masses[condition]),
@@ -218,7 +228,7 @@ def play_game(env, policy, condition: int, key, label: str = "", split: str = ""
         space_masses=np.asarray(env.space.masses), initial_entropy=float(env.initial_entropy),
         done=bool(float(state.done) > 0), width=env.cfg_world.width,
         height=env.cfg_world.height, radius=env.cfg_world.radius,
-        wall=env.cfg_world.wall_half_thickness)
+        wall=env.cfg_world.wall_half_thickness, **extra)
 
 
 @functools.lru_cache(maxsize=8)
@@ -271,22 +281,9 @@ def play_mouse_game(env, policy, condition: int, key, label: str = "",
                       + (f"holding puck {int(held)}" if int(held) else "nothing held"))
         if float(state.done) > 0:
             break
-    beliefs = jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *beliefs)
-    conds = env.conditions
-    return Game(
-        task=env.target, split=split, condition=int(condition),
-        policy=label, pos=np.stack(obs)[..., 2:4], cursor=np.stack(cursor),
-        obj=np.asarray(obj, np.int32), actions=np.asarray(actions, np.float32).reshape(-1, 3),
-        mass_marginal=beliefs["mass"], force_marginal=beliefs["force"],
-        mass_entropy=beliefs["mass_h"], force_entropy=beliefs["force_h"],
-        target_bits=beliefs["bits"], true_masses=np.asarray(conds.masses[condition]),
-        true_forces=np.asarray(conds.forces[condition]),
-        true_mass_index=int(conds.mass_index[condition]),
-        true_force_index=int(conds.force_index[condition]),
-        space_masses=np.asarray(env.space.masses), initial_entropy=float(env.initial_entropy),
-        done=bool(float(state.done) > 0), width=env.cfg_world.width,
-        height=env.cfg_world.height, radius=env.cfg_world.radius,
-        wall=env.cfg_world.wall_half_thickness, segment="window", labels=tuple(labels))
+    return _game(env, split, condition, label, state, obs, cursor, obj,
+                 np.asarray(actions, np.float32).reshape(-1, 3), beliefs, segment="window",
+                 labels=tuple(labels))
 
 
 # --- drawing (matplotlib, no JAX) ----------------------------------------------------------
