@@ -158,12 +158,17 @@ class TrainConfig:
 
     @classmethod
     def from_json(cls, text: str) -> "TrainConfig":
-        fields = json.loads(text)
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(fields) - known
-        if unknown:
-            raise ValueError(f"config.json has unknown fields {sorted(unknown)}")
-        return cls(**fields)
+        return config_from_json(cls, text)
+
+
+def config_from_json(cls, text: str, defaults: Optional[dict] = None):
+    """``cls(**fields)`` of a run's config.json text, refusing fields ``cls`` does not have
+    (ValueError); ``defaults`` fill fields that older runs did not write."""
+    fields = {**(defaults or {}), **json.loads(text)}
+    unknown = set(fields) - {f.name for f in dataclasses.fields(cls)}
+    if unknown:
+        raise ValueError(f"config.json has unknown {cls.__name__} fields {sorted(unknown)}")
+    return cls(**fields)
 
 
 _PRESET_FIELDS = {

@@ -36,7 +36,8 @@ from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 from brax.training.agents.ppo import networks as ppo_networks
 
 from agents import ppo_compat
-from agents.config import TrainConfig, make_env as make_discrete_env, parse_hypotheses
+from agents.config import (TrainConfig, config_from_json, make_env as make_discrete_env,
+                           parse_hypotheses)
 from physim.conditions import SPLITS
 from physim.mouse import MAX_WINDOWS, MouseEnv
 from physim.observer import TARGETS
@@ -137,14 +138,8 @@ class MousePPOConfig:
 
     @classmethod
     def from_json(cls, text: str) -> "MousePPOConfig":
-        data = json.loads(text)
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(data) - names
-        if unknown:
-            raise ValueError(f"unknown MousePPOConfig fields: {sorted(unknown)}")
-        data.setdefault("obs_clip", 0.0)  # runs from before the field trained unclipped
-        data.setdefault("obs_min_std", 0.0)  # and fed every input as normalised
-        return cls(**data)
+        # runs from before these fields trained unclipped and fed every input as normalised
+        return config_from_json(cls, text, defaults=dict(obs_clip=0.0, obs_min_std=0.0))
 
 
 def make_env(cfg: MousePPOConfig, split: str = "train") -> MouseEnv:

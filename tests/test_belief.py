@@ -412,5 +412,7 @@ def test_drawn_training_conditions_change_the_training_env_only():
     np.testing.assert_array_equal(env.conditions.pos, want.pos)
     np.testing.assert_array_equal(env.conditions.masses, want.masses)
     assert TrainConfig.from_json(drawn.to_json()) == drawn
+    with pytest.raises(ValueError, match=r"unknown TrainConfig fields \['bogus'\]"):
+        TrainConfig.from_json(drawn.to_json()[:-1] + ', "bogus": 1}')
     with pytest.raises(ValueError, match="train_conditions must be an int >= 0"):
         _tiny_cfg(train_conditions=-1)

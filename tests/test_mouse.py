@@ -226,6 +226,8 @@ def test_networks_clip_normalised_inputs():
     assert float(jnp.max(jnp.abs(clipped[1] - clipped[0]))) < 10.0
     assert float(jnp.max(jnp.abs(raw[1] - raw[0]))) > 100.0  # what the clip prevents
     assert MousePPOConfig.from_json('{"task": "mass"}').obs_clip == 0.0  # older runs: unclipped
+    with pytest.raises(ValueError, match=r"unknown MousePPOConfig fields \['bogus'\]"):
+        MousePPOConfig.from_json('{"task": "mass", "bogus": 1}')
 
 
 def test_networks_feed_unvaried_inputs_as_zero():
