@@ -5,6 +5,7 @@
     python -m experiments.evaluate --model eig --task T --seed S [--top-k K] [--candidates C]
         [--truths {top,sample}] [--split test] --out OUT
     python -m experiments.evaluate --model random_mouse --task T --seed S [--split test] --out OUT
+    python -m experiments.evaluate --model scripted_mouse --task T [--near M] [--past M] --out OUT
     python -m experiments.evaluate --run DIR [DIR ...] --search N [--search-hypotheses M]
         [--split test] [--out OUT]
 
@@ -28,7 +29,9 @@ stay as they are.
 The free-mouse task (docs/mouse.md): a ``--run`` of ``experiments.train_mouse`` (its
 config.json says ``"kind": "mouse_ppo"``) plays brax's deterministic policy of its latest
 checkpoint on the mouse task; ``--model random_mouse`` plays uniform actions in [-1, 1]^3
-(seeded by ``--seed``). Their rows (``agents.mouse_evaluation.game_records``) have
+(seeded by ``--seed``); ``--model scripted_mouse`` the hand-written controller of
+:mod:`agents.mouse_scripted` (grab the nearest puck, fling it past the farthest, release
+within ``--near`` metres of it; ``--past``: how far past it to aim). Their rows (``agents.mouse_evaluation.game_records``) have
 condition, actions ([vx, vy, button] per window), held, target_bits, mismatched_bits (per
 10-frame window), done_step (windows), done_frame (interaction frames until 95%, or 960) and
 solved.
@@ -44,13 +47,14 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from agents import evaluation, mouse_evaluation, mouse_ppo, planner, search, training
+from agents import (evaluation, mouse_evaluation, mouse_ppo, mouse_scripted, planner, search,
+                    training)
 from agents.config import TrainConfig, make_config, make_env, training_env
 from experiments import runs
 from physim.conditions import SPLITS
 from physim.observer import TARGETS
 
-EVAL_MODELS = ("random", "eig", "random_mouse")
+EVAL_MODELS = ("random", "eig", "random_mouse", "scripted_mouse")
 
 
 def load_policy(run_dir: Path):
@@ -126,6 +130,10 @@ def main(argv=None):
     ap.add_argument("--search-hypotheses", type=int, metavar="M",
                     default=search.SearchConfig.hypotheses,
                     help="with --search: hypotheses simulated per proposal")
+    ap.add_argument("--near", type=float, default=0.5,
+                    help="with --model scripted_mouse: release within this many metres")
+    ap.add_argument("--past", type=float, default=3.0,
+                    help="with --model scripted_mouse: aim this many metres past the target")
     ap.add_argument("--obs-clip", type=float, default=None,
                     help="with --run of a mouse run: clip its normalised inputs to +-X "
                          "instead of what it trained with")
@@ -138,7 +146,7 @@ def main(argv=None):
         if getattr(args, name) is not None and getattr(args, name) < 0:
             ap.error(f"--{name.replace('_', '-')} must be >= 0")
     if (args.run is None) == (args.model is None):
-        ap.error("give exactly one of --run DIR or --model {random,eig,random_mouse}")
+        ap.error("give exactly one of --run DIR or --model {" + ",".join(EVAL_MODELS) + "}")
     if args.search is not None:
         if args.run is None:
             ap.error("--search plays a trained run: give --run DIR")
@@ -185,7 +193,7 @@ def main(argv=None):
         if args.out is None:
             ap.error(f"--model {args.model} needs --out")
         try:
-            if args.model == "random_mouse":
+            if args.model.endswith("_mouse"):
                 cfg = mouse_ppo.MousePPOConfig(task=args.task, seed=args.seed,
                                                hypotheses=args.hypotheses,
                                                eval_hypotheses=args.hypotheses)
@@ -196,6 +204,11 @@ def main(argv=None):
             ap.error(str(e))
         if args.model == "random_mouse":
             policy = mouse_evaluation.random_mouse_policy()
+        elif args.model == "scripted_mouse":
+            try:
+                policy = mouse_scripted.scripted_mouse_policy(args.near, args.past)
+            except ValueError as e:
+                ap.error(f"--near / --past: {e}")
         elif args.model == "eig":
             try:
                 policy = planner.eig_policy(make_env(cfg, args.split), top_k=args.top_k,

@@ -12,6 +12,7 @@ import pytest
 
 from physim._brax import brax
 from agents.mouse_ppo import MousePPOConfig, is_mouse_run, make_env
+from agents.mouse_scripted import scripted_mouse_policy
 from physim import observer as O
 from physim.actions import encode_action
 from physim.mouse import (ACTION_SIZE, MAX_CURSOR_SPEED, MAX_WINDOWS, MouseEnv, clean_action,
@@ -125,6 +126,42 @@ def test_grab_hold_release(env, step):
     assert int(grab(0, 1.0, jnp.array([1.2, 1.0]), p, 0.25)) == 2
     assert int(grab(4, 1.0, jnp.array([1.2, 1.0]), p, 0.25)) == 4
     assert int(grab(4, -1.0, jnp.array([1.2, 1.0]), p, 0.25)) == 0
+
+
+def test_scripted_controller_grabs_flings_and_releases(env, step):
+    """agents.mouse_scripted: onto the nearest puck (where it will be), grab it, fling it at
+    the farthest one (button down), release once it is within ``near`` of it."""
+    act = scripted_mouse_policy(near=0.5, past=3.0).act
+    s = env.reset_to(2)
+    a0 = np.asarray(act(None, None, s.obs))
+    reach = np.asarray(s.obs)[-3:-1]          # the feature: onto the nearest puck, not led
+    cosine = float(a0[:2] @ reach) / (np.linalg.norm(a0[:2]) * np.linalg.norm(reach))
+    assert cosine > 0.8       # about the same way (this puck moves little in one window)
+    assert a0[2] == 1.0 and int(s.info["held"]) == 0
+    s2 = s
+    for _ in range(2):          # onto the nearest puck (led), then the button grabs it
+        s2 = step(s2, act(None, None, s2.obs))
+        if int(s2.info["held"]):
+            break
+    k = int(s2.info["held"])
+    assert k > 0
+    # holding k: towards the point 3 m past the farthest puck j, button down
+    pos = np.asarray(s2.obs)[144:160].reshape(4, 4)[:, 2:4]
+    d = np.linalg.norm(pos - pos[k - 1], axis=1)
+    j = int(np.argmax(d))
+    goal = pos[j] + 3.0 * (pos[j] - pos[k - 1]) / d[j]
+    want = np.clip((goal - np.asarray(s2.info["cursor"])) / (10 * MAX_CURSOR_SPEED), -1, 1)
+    a2 = np.asarray(act(None, None, s2.obs))
+    np.testing.assert_allclose(a2, [*want, 1.0], atol=1e-5)
+    # every other puck within 0.5 m of the held one: release
+    obs = np.asarray(s2.obs).copy()
+    frame = obs[144:160].reshape(4, 4)
+    frame[:, 2:4] = pos[k - 1] + np.array([[0.0, 0.0], [0.3, 0.0], [0.0, 0.3], [0.2, 0.2]])
+    frame[k - 1, 2:4] = pos[k - 1]
+    obs[144:160] = frame.ravel()
+    assert float(act(None, None, jnp.asarray(obs))[2]) == -1.0
+    with pytest.raises(ValueError, match="near and past"):
+        scripted_mouse_policy(near=-1.0)
 
 
 def test_four_windows_observe_as_one_action(env, step):
@@ -342,3 +379,9 @@ def test_train_mouse_usage_errors(tmp_path, capsys):
         MousePPOConfig(num_envs=3)
     with pytest.raises(ValueError, match="task"):
         MousePPOConfig(task="mouse")
+    from experiments import evaluate
+    with pytest.raises(SystemExit) as e:  # a negative release distance, before anything runs
+        evaluate.main(["--model", "scripted_mouse", "--task", "mass", "--near", "-1",
+                       "--out", str(tmp_path / "s")])
+    assert e.value.code == 2
+    assert "--near / --past" in capsys.readouterr().err
