@@ -30,12 +30,12 @@ from typing import Callable
 import jax.numpy as jnp
 
 from physim._brax import brax  # noqa: F401  (brax, without mujoco's import-time print)
-from brax.training import types
+from brax.training import networks as brax_networks, types
 from brax.training.acme import running_statistics
 from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 from brax.training.agents.ppo import networks as ppo_networks
 
-from agents import ppo_compat
+from agents import mouse_scripted, ppo_compat
 from agents.config import (TrainConfig, config_from_json, make_env as make_discrete_env,
                            parse_hypotheses)
 from physim.conditions import SPLITS
@@ -56,6 +56,12 @@ def is_mouse_run(run_dir: Path) -> bool:
     except (OSError, ValueError):
         return False
     return isinstance(data, dict) and data.get("kind") == RUN_KIND
+
+
+RESIDUALS = ("", "scripted")
+# with residual="scripted": added to the std's pre-softplus output, so the initial std before
+# tanh is about softplus(-1) = 0.31 instead of softplus(0) = 0.69 (brax's tanh_normal)
+RESIDUAL_STD_OFFSET = -1.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,8 +101,14 @@ class MousePPOConfig:
     hypotheses: str = "small:8x8"  # the space trained on: "reference" or "small:MxF"
     eval_hypotheses: str = "reference"  # the space evaluate plays the run on
     observation: str = "frames+belief"
+    # "scripted": the policy's pre-tanh action mean is agents.mouse_scripted's action (atanh
+    # of 0.95 x it) plus the MLP's output, and its std starts lower (a residual policy);
+    # "": the MLP alone (brax's make_ppo_networks as it is)
+    residual: str = ""
 
     def __post_init__(self):
+        if self.residual not in RESIDUALS:
+            raise ValueError(f"residual must be one of {RESIDUALS}, got {self.residual!r}")
         if self.kind != RUN_KIND:
             raise ValueError(f"MousePPOConfig.kind must be {RUN_KIND!r}, got {self.kind!r}")
         if self.task not in TARGETS:
@@ -175,14 +187,15 @@ def network_factory(cfg: MousePPOConfig) -> Callable:
     return functools.partial(clipped_ppo_networks, obs_clip=clip, obs_min_std=min_std,
                              policy_hidden_layer_sizes=cfg.policy_layers,
                              value_hidden_layer_sizes=cfg.value_layers,
-                             init_noise_std=cfg.init_noise_std)
+                             init_noise_std=cfg.init_noise_std, residual=cfg.residual)
 
 
 def clipped_ppo_networks(observation_size, action_size,
                          preprocess_observations_fn=types.identity_observation_preprocessor,
                          obs_clip: float = 0.0, obs_min_std: float = 0.0,
                          policy_hidden_layer_sizes=(32,) * 4,
-                         value_hidden_layer_sizes=(256,) * 5, init_noise_std: float = 1.0):
+                         value_hidden_layer_sizes=(256,) * 5, init_noise_std: float = 1.0,
+                         residual: str = ""):
     """``ppo_networks.make_ppo_networks`` whose preprocessing (brax's running normalisation,
     as ``ppo.train`` passes it) is followed by a clip to [-obs_clip, obs_clip] (0: none),
     as brax's ``running_statistics.normalize(max_abs_value=...)`` would do, and by zeroing
@@ -201,10 +214,42 @@ def clipped_ppo_networks(observation_size, action_size,
                 x = jnp.where(params.std > obs_min_std, x, 0.0)
             return x
 
-    return ppo_networks.make_ppo_networks(
+    nets = ppo_networks.make_ppo_networks(
         observation_size, action_size, preprocess_observations_fn=preprocess_observations_fn,
         policy_hidden_layer_sizes=policy_hidden_layer_sizes,
         value_hidden_layer_sizes=value_hidden_layer_sizes, init_noise_std=init_noise_std)
+    if residual == "scripted":
+        nets = nets.replace(policy_network=_scripted_residual(nets.policy_network))
+    elif residual:
+        raise ValueError(f"residual must be one of {RESIDUALS}, got {residual!r}")
+    return nets
+
+
+def _scripted_residual(policy_network):
+    """brax's policy network whose output [..., 6] (pre-tanh mean [3] | std before softplus
+    [3]) gets atanh(0.95 x the scripted controller's action) added to its mean and
+    RESIDUAL_STD_OFFSET to its std, and whose last layer starts at 0.01 x brax's init: the
+    MLP learns a correction to agents.mouse_scripted, which reads the raw observation
+    (before brax's normalisation)."""
+    act = mouse_scripted.scripted_mouse_policy().act
+    base = policy_network.apply
+
+    def apply(processor_params, policy_params, obs):
+        out = base(processor_params, policy_params, obs)
+        mean = jnp.arctanh(0.95 * act(None, None, obs))
+        shift = jnp.concatenate([mean, jnp.full_like(mean, RESIDUAL_STD_OFFSET)], axis=-1)
+        return out + shift
+
+    def init(key):
+        # the last layer's kernel scaled by 0.01 (as PPO implementations do for the policy's
+        # head), so that the first policy is the controller plus small noise
+        params = policy_network.init(key)
+        layers = params["params"]
+        last = max(layers, key=lambda name: int(name.rsplit("_", 1)[-1]))
+        head = dict(layers[last], kernel=0.01 * layers[last]["kernel"])
+        return {**params, "params": {**layers, last: head}}
+
+    return brax_networks.FeedForwardNetwork(init=init, apply=apply)
 
 
 def ppo_kwargs(cfg: MousePPOConfig) -> dict:

@@ -81,7 +81,7 @@ def test_reproduce_ends_with_the_report_path_and_the_agents_table(capsys):
     rows = {line.split(" | ")[0].strip("| "): line for line in lines[3:]}
     stats = json.loads((ROOT / "docs" / "results" / "stats.json").read_text())
     order = {"mlp": "MLP", "mlp_target": "MLP + target", "rqn": "RQN", "belief": "belief",
-             "eig": "EIG planner"}
+             "belief_search": "belief + search", "eig": "EIG planner"}
     present = [label for key, label in order.items() if key in stats["tasks"]["mass"]["vs_random"]]
     assert list(rows) == ["random"] + present
     assert present[-1] == "EIG planner" and "RQN" in present

@@ -267,6 +267,32 @@ def test_networks_clip_normalised_inputs():
         MousePPOConfig.from_json('{"task": "mass", "bogus": 1}')
 
 
+def test_residual_policy_starts_at_the_scripted_controller(env):
+    """residual="scripted": the first policy's mean is atanh(0.95 x agents.mouse_scripted's
+    action) plus a small MLP output (its head at 0.01 x brax's init), its std about 0.31."""
+    from brax.training.acme import running_statistics
+
+    from agents.mouse_ppo import RESIDUAL_STD_OFFSET, network_factory
+
+    norm = running_statistics.init_state(
+        jax.ShapeDtypeStruct((env.observation_size,), jnp.float32))
+    obs = jnp.stack([env.reset_to(c).obs for c in range(4)])
+    want = np.arctanh(0.95 * np.asarray(scripted_mouse_policy().act(None, None, obs)))
+    heads = {}
+    for residual in ("scripted", ""):
+        net = network_factory(MousePPOConfig(residual=residual))(
+            env.observation_size, 3, preprocess_observations_fn=running_statistics.normalize)
+        params = net.policy_network.init(jax.random.PRNGKey(0))
+        heads[residual] = np.asarray(net.policy_network.apply(norm, params, obs))
+    res, plain = heads["scripted"], heads[""]
+    assert np.max(np.abs(res[:, :3] - want)) < 0.1
+    assert np.max(np.abs(plain[:, :3] - want)) > 0.5          # what the MLP alone gives
+    np.testing.assert_allclose(res[:, 3:], RESIDUAL_STD_OFFSET, atol=0.1)
+    with pytest.raises(ValueError, match="residual must be one of"):
+        MousePPOConfig(residual="planner")
+    assert MousePPOConfig.from_json('{"task": "mass"}').residual == ""  # older runs
+
+
 def test_networks_feed_unvaried_inputs_as_zero():
     """An input whose running std is at most obs_min_std (it never varied in training, where
     it normalised to 0) is fed as 0 whatever its value; the others pass as normalised."""
