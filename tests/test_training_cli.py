@@ -409,7 +409,9 @@ def test_reproduce_runs_trained_models_first(tmp_path):
 
 @pytest.mark.slow
 def test_reproduce_end_to_end_tiny(tmp_path):
-    """The whole pipeline at tiny settings; a second run reuses everything (nothing retrained)."""
+    """The whole pipeline at tiny settings, the belief runs' search games included; a second
+    run with --no-search reuses everything (nothing retrained), plays no search games and
+    reports no search row among the agents."""
     out = tmp_path / "r"
     cmd = [sys.executable, "-m", "experiments.reproduce", "--out", str(out), "--episodes", "4",
            "--belief-episodes", "4", "--decision-cost", "--hypotheses", "small:4x4",
@@ -424,15 +426,24 @@ def test_reproduce_end_to_end_tiny(tmp_path):
         assert len(read_jsonl(reproduce.baseline_dir(out, t, "eig", 0) / "eval.jsonl")) == 20
         assert len(read_jsonl(reproduce.baseline_dir(out, t, "random", 0) / "eval.jsonl")) == 20
         assert not reproduce.baseline_dir(out, t, "random_train").exists()  # --quick: none
+        searched = reproduce.search_file(reproduce.seed_dirs(out, t, "belief", 1)[0])
+        assert len(read_jsonl(searched)) == 20
         cost = json.loads(reproduce.cost_file(out, t).read_text())
-        assert cost["planner_s"] > cost["policy_s"] > 0
+        assert cost["planner_s"] > cost["policy_s"] > 0 and cost["search_s"] > 0
     assert all((out / "figures" / f"{n}.png").exists() for n in FIGURES)
+    assert "| mass | belief + search |" in (out / "report.md").read_text()
     metrics = (reproduce.seed_dirs(out, "mass", "rqn", 1)[0] / "metrics.jsonl").read_bytes()
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    for t in ("mass", "force"):
+        shutil.rmtree(reproduce.search_file(reproduce.seed_dirs(out, t, "belief", 1)[0]).parent)
+    p = subprocess.run(cmd + ["--no-search"], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
     assert (reproduce.seed_dirs(out, "mass", "rqn", 1)[0] / "metrics.jsonl").read_bytes() == metrics
     timings = json.loads((out / "reproduce.json").read_text())["timings"]
     assert all(r.get("train_s") is None for r in timings)
+    for t in ("mass", "force"):
+        assert not reproduce.search_file(reproduce.seed_dirs(out, t, "belief", 1)[0]).exists()
+    # no search row among the agents (the reused decision-cost file still times the search)
+    assert "| mass | belief + search |" not in (out / "report.md").read_text()
 
 
 @pytest.mark.slow
