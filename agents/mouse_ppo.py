@@ -58,7 +58,7 @@ def is_mouse_run(run_dir: Path) -> bool:
     return isinstance(data, dict) and data.get("kind") == RUN_KIND
 
 
-RESIDUALS = ("", "scripted")
+RESIDUALS = ("", "scripted", "scripted_uncertain")
 # with residual="scripted": added to the std's pre-softplus output, so the initial std before
 # tanh is about softplus(-1) = 0.31 instead of softplus(0) = 0.69 (brax's tanh_normal)
 RESIDUAL_STD_OFFSET = -1.0
@@ -103,12 +103,17 @@ class MousePPOConfig:
     observation: str = "frames+belief"
     # "scripted": the policy's pre-tanh action mean is agents.mouse_scripted's action (atanh
     # of 0.95 x it) plus the MLP's output, and its std starts lower (a residual policy);
+    # "scripted_uncertain": the same around the controller with aim="uncertain" (it picks
+    # the pucks by the belief; needs observation "frames+belief"), at the task's defaults;
     # "": the MLP alone (brax's make_ppo_networks as it is)
     residual: str = ""
 
     def __post_init__(self):
         if self.residual not in RESIDUALS:
             raise ValueError(f"residual must be one of {RESIDUALS}, got {self.residual!r}")
+        if self.residual == "scripted_uncertain" and self.observation != "frames+belief":
+            raise ValueError('residual="scripted_uncertain" reads the belief summary: it needs '
+                             f'observation="frames+belief", got {self.observation!r}')
         if self.kind != RUN_KIND:
             raise ValueError(f"MousePPOConfig.kind must be {RUN_KIND!r}, got {self.kind!r}")
         if self.task not in TARGETS:
@@ -187,7 +192,8 @@ def network_factory(cfg: MousePPOConfig) -> Callable:
     return functools.partial(clipped_ppo_networks, obs_clip=clip, obs_min_std=min_std,
                              policy_hidden_layer_sizes=cfg.policy_layers,
                              value_hidden_layer_sizes=cfg.value_layers,
-                             init_noise_std=cfg.init_noise_std, residual=cfg.residual)
+                             init_noise_std=cfg.init_noise_std, residual=cfg.residual,
+                             residual_task=cfg.task)
 
 
 def clipped_ppo_networks(observation_size, action_size,
@@ -195,14 +201,15 @@ def clipped_ppo_networks(observation_size, action_size,
                          obs_clip: float = 0.0, obs_min_std: float = 0.0,
                          policy_hidden_layer_sizes=(32,) * 4,
                          value_hidden_layer_sizes=(256,) * 5, init_noise_std: float = 1.0,
-                         residual: str = ""):
+                         residual: str = "", residual_task: str = "mass"):
     """``ppo_networks.make_ppo_networks`` whose preprocessing (brax's running normalisation,
     as ``ppo.train`` passes it) is followed by a clip to [-obs_clip, obs_clip] (0: none),
     as brax's ``running_statistics.normalize(max_abs_value=...)`` would do, and by zeroing
     the inputs whose running std (``params.std``, the normaliser's state) is at most
     ``obs_min_std`` (0: none): in training they were constant, so normalised to 0 there. The
     other arguments are ``make_ppo_networks``'s (their defaults too), named here so that
-    brax's checkpoint records them."""
+    brax's checkpoint records them. ``residual``: as :class:`MousePPOConfig`'s, with the
+    controller's task ``residual_task``."""
     if obs_clip > 0 or obs_min_std > 0:
         inner = preprocess_observations_fn
 
@@ -218,20 +225,22 @@ def clipped_ppo_networks(observation_size, action_size,
         observation_size, action_size, preprocess_observations_fn=preprocess_observations_fn,
         policy_hidden_layer_sizes=policy_hidden_layer_sizes,
         value_hidden_layer_sizes=value_hidden_layer_sizes, init_noise_std=init_noise_std)
-    if residual == "scripted":
-        nets = nets.replace(policy_network=_scripted_residual(nets.policy_network))
-    elif residual:
+    if residual not in RESIDUALS:
         raise ValueError(f"residual must be one of {RESIDUALS}, got {residual!r}")
+    if residual:
+        aim = "uncertain" if residual == "scripted_uncertain" else "far"
+        controller = mouse_scripted.scripted_mouse_policy(aim=aim, task=residual_task)
+        nets = nets.replace(policy_network=_scripted_residual(nets.policy_network, controller))
     return nets
 
 
-def _scripted_residual(policy_network):
+def _scripted_residual(policy_network, controller):
     """brax's policy network whose output [..., 6] (pre-tanh mean [3] | std before softplus
-    [3]) gets atanh(0.95 x the scripted controller's action) added to its mean and
+    [3]) gets atanh(0.95 x ``controller``'s action) added to its mean and
     RESIDUAL_STD_OFFSET to its std, and whose last layer starts at 0.01 x brax's init: the
     MLP learns a correction to agents.mouse_scripted, which reads the raw observation
     (before brax's normalisation)."""
-    act = mouse_scripted.scripted_mouse_policy().act
+    act = controller.act
     base = policy_network.apply
 
     def apply(processor_params, policy_params, obs):

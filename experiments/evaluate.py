@@ -5,7 +5,7 @@
     python -m experiments.evaluate --model eig --task T --seed S [--top-k K] [--candidates C]
         [--truths {top,sample}] [--split test] --out OUT
     python -m experiments.evaluate --model random_mouse --task T --seed S [--split test] --out OUT
-    python -m experiments.evaluate --model scripted_mouse --task T [--near M] [--past M] --out OUT
+    python -m experiments.evaluate --model scripted_mouse --task T [--near M] [--past M] [--aim A] --out OUT
     python -m experiments.evaluate --run DIR [DIR ...] --search N [--search-hypotheses M]
         [--split test] [--out OUT]
 
@@ -31,7 +31,8 @@ config.json says ``"kind": "mouse_ppo"``) plays brax's deterministic policy of i
 checkpoint on the mouse task; ``--model random_mouse`` plays uniform actions in [-1, 1]^3
 (seeded by ``--seed``); ``--model scripted_mouse`` the hand-written controller of
 :mod:`agents.mouse_scripted` (grab the nearest puck, fling it past the farthest, release
-within ``--near`` metres of it; ``--past``: how far past it to aim). Their rows (``agents.mouse_evaluation.game_records``) have
+within ``--near`` metres of it; ``--past``: how far past it to aim; ``--aim uncertain``:
+choose both pucks by what is least known of the task's property instead). Their rows (``agents.mouse_evaluation.game_records``) have
 condition, actions ([vx, vy, button] per window), held, target_bits, mismatched_bits (per
 10-frame window), done_step (windows), done_frame (interaction frames until 95%, or 960) and
 solved.
@@ -130,10 +131,15 @@ def main(argv=None):
     ap.add_argument("--search-hypotheses", type=int, metavar="M",
                     default=search.SearchConfig.hypotheses,
                     help="with --search: hypotheses simulated per proposal")
-    ap.add_argument("--near", type=float, default=0.5,
-                    help="with --model scripted_mouse: release within this many metres")
-    ap.add_argument("--past", type=float, default=3.0,
-                    help="with --model scripted_mouse: aim this many metres past the target")
+    ap.add_argument("--near", type=float, default=None,
+                    help="with --model scripted_mouse: release within this many metres "
+                         "(default: agents.mouse_scripted.default_settings)")
+    ap.add_argument("--past", type=float, default=None,
+                    help="with --model scripted_mouse: aim this many metres past the target "
+                         "(default: agents.mouse_scripted.default_settings)")
+    ap.add_argument("--aim", choices=mouse_scripted.AIMS, default="far",
+                    help="with --model scripted_mouse: fling at the farthest puck, or pick "
+                         "the pucks by what is least known of the task's property")
     ap.add_argument("--obs-clip", type=float, default=None,
                     help="with --run of a mouse run: clip its normalised inputs to +-X "
                          "instead of what it trained with")
@@ -206,9 +212,10 @@ def main(argv=None):
             policy = mouse_evaluation.random_mouse_policy()
         elif args.model == "scripted_mouse":
             try:
-                policy = mouse_scripted.scripted_mouse_policy(args.near, args.past)
+                policy = mouse_scripted.scripted_mouse_policy(args.near, args.past, args.aim,
+                                                              args.task)
             except ValueError as e:
-                ap.error(f"--near / --past: {e}")
+                ap.error(f"--near / --past / --aim: {e}")
         elif args.model == "eig":
             try:
                 policy = planner.eig_policy(make_env(cfg, args.split), top_k=args.top_k,

@@ -164,6 +164,69 @@ def test_scripted_controller_grabs_flings_and_releases(env, step):
         scripted_mouse_policy(near=-1.0)
 
 
+def _with(obs, unknown=None, held=None):
+    """A copy of a "frames+belief" mouse observation [243] with its "what is still unknown"
+    block [10] (obs[223:233]: mass per puck, force per pair) and its held one-hot replaced."""
+    obs = np.asarray(obs).copy()
+    if unknown is not None:
+        obs[223:233] = unknown
+    if held is not None:
+        obs[235:240] = np.eye(5)[held]
+    return jnp.asarray(obs)
+
+
+def _toward(obs, point):
+    """The controller's velocity onto ``point`` [2] from the cursor of ``obs``."""
+    cursor = (np.asarray(obs)[233:235] + 1.0) * np.array([3.0, 2.0])
+    return np.clip((point - cursor) / (10 * MAX_CURSOR_SPEED), -1, 1)
+
+
+def test_uncertain_aim_picks_the_pucks_by_the_belief(env):
+    """aim="uncertain": the puck (pair) whose mass (force) is least known is grabbed, and
+    the held puck is flung past the least known other (its least known partner); with
+    "frames" alone it refuses. The defaults are the task's (default_settings)."""
+    from agents.mouse_scripted import default_settings
+
+    s = env.reset_to(2)
+    frames = np.asarray(s.obs)[:160].reshape(10, 4, 4)
+    pos, ahead = frames[-1, :, 2:4], frames[-1, :, 2:4] + 10 * (frames[-1] - frames[-2])[:, 2:4]
+    cursor = (np.asarray(s.obs)[233:235] + 1.0) * np.array([3.0, 2.0])
+    mass = scripted_mouse_policy(aim="uncertain", task="mass").act
+    force = scripted_mouse_policy(aim="uncertain", task="force").act
+    near, past = default_settings("uncertain", "mass")
+    # mass: puck 1 is the least known (not the nearest, unless it happens to be)
+    free = _with(s.obs, unknown=[0.1, 0.9, 0.2, 0.0] + [0.5] * 6, held=0)
+    np.testing.assert_allclose(np.asarray(mass(None, None, free)),
+                               [*_toward(free, ahead[1]), 1.0], atol=1e-5)
+    held = _with(free, held=2)              # holding puck 1: fling past puck 2 (0.2 > 0.1)
+    unit = (pos[2] - pos[1]) / np.linalg.norm(pos[2] - pos[1])
+    a = np.asarray(mass(None, None, held))
+    np.testing.assert_allclose(a[:2], _toward(held, pos[2] + past * unit), atol=1e-5)
+    assert a[2] == (1.0 if np.linalg.norm(pos[2] - pos[1]) >= near else -1.0)
+    # force: pair (2, 1) is the least known; grab whichever of 1 and 2 will be nearer
+    free = _with(s.obs, unknown=[0.9] * 4 + [0.0, 0.1, 0.8, 0.0, 0.3, 0.0], held=0)
+    k = 1 if np.linalg.norm(ahead[1] - cursor) < np.linalg.norm(ahead[2] - cursor) else 2
+    np.testing.assert_allclose(np.asarray(force(None, None, free)),
+                               [*_toward(free, ahead[k]), 1.0], atol=1e-5)
+    held = _with(free, held=2)              # holding puck 1: its least known pair is (2, 1)
+    _, past = default_settings("uncertain", "force")
+    a = np.asarray(force(None, None, held))
+    np.testing.assert_allclose(a[:2], _toward(held, pos[2] + past * unit), atol=1e-5)
+    held = _with(free, held=4)              # holding puck 3: (3, 1) at 0.3 beats (3, 0), (3, 2)
+    unit3 = (pos[1] - pos[3]) / np.linalg.norm(pos[1] - pos[3])
+    a = np.asarray(force(None, None, held))
+    np.testing.assert_allclose(a[:2], _toward(held, pos[1] + past * unit3), atol=1e-5)
+    # the far aim ignores the block: the same action whatever it says
+    far = scripted_mouse_policy().act
+    np.testing.assert_array_equal(np.asarray(far(None, None, free)),
+                                  np.asarray(far(None, None, _with(free, unknown=np.zeros(10)))))
+    with pytest.raises(ValueError, match="frames\\+belief"):
+        mass(None, None, jnp.zeros(170))
+    with pytest.raises(ValueError, match="aim must be one of"):
+        scripted_mouse_policy(aim="nearest")
+    assert default_settings() == (0.5, 3.0)
+
+
 def test_four_windows_observe_as_one_action(env, step):
     """Four windows along a discrete action's path give that action's belief: the mouse
     task is the discrete one at a finer clock."""
@@ -278,14 +341,20 @@ def test_residual_policy_starts_at_the_scripted_controller(env):
         jax.ShapeDtypeStruct((env.observation_size,), jnp.float32))
     obs = jnp.stack([env.reset_to(c).obs for c in range(4)])
     want = np.arctanh(0.95 * np.asarray(scripted_mouse_policy().act(None, None, obs)))
+    uncertain = scripted_mouse_policy(aim="uncertain", task="force").act(None, None, obs)
     heads = {}
-    for residual in ("scripted", ""):
-        net = network_factory(MousePPOConfig(residual=residual))(
+    for residual in ("scripted", "scripted_uncertain", ""):
+        net = network_factory(MousePPOConfig(task="force", residual=residual))(
             env.observation_size, 3, preprocess_observations_fn=running_statistics.normalize)
         params = net.policy_network.init(jax.random.PRNGKey(0))
         heads[residual] = np.asarray(net.policy_network.apply(norm, params, obs))
     res, plain = heads["scripted"], heads[""]
     assert np.max(np.abs(res[:, :3] - want)) < 0.1
+    # "scripted_uncertain": around the belief-aimed controller of the run's task
+    assert np.max(np.abs(heads["scripted_uncertain"][:, :3]
+                         - np.arctanh(0.95 * np.asarray(uncertain)))) < 0.1
+    with pytest.raises(ValueError, match="needs"):
+        MousePPOConfig(residual="scripted_uncertain", observation="frames")
     assert np.max(np.abs(plain[:, :3] - want)) > 0.5          # what the MLP alone gives
     np.testing.assert_allclose(res[:, 3:], RESIDUAL_STD_OFFSET, atol=0.1)
     with pytest.raises(ValueError, match="residual must be one of"):
