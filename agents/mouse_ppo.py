@@ -11,7 +11,10 @@ and :func:`load_policy` reads its parameters back with brax's ``checkpoint.load`
 defaults (docs/mouse.md has the measurements behind them): 64 parallel games, unrolls of 16
 windows, 4 minibatches of 64 unrolls (4,096 windows per update, 4 passes), Adam 3e-4,
 entropy cost 1e-3, gamma 0.95 per window, GAE 0.95, observation normalisation with the
-normalised inputs clipped to +-5 (``obs_clip``), policy and value MLPs of 64 x 64, 1,572,864 windows (384 updates, 12 epochs). The run trains on the
+normalised inputs clipped to +-5 (``obs_clip``), policy and value MLPs of 64 x 64, 1,572,864
+windows (384 updates, 12 epochs), and a residual policy (``residual="scripted_uncertain"``:
+the policy's mean starts at :mod:`agents.mouse_scripted`'s belief-aimed controller and PPO
+learns a correction; ``residual=""`` is brax's MLP alone). The run trains on the
 ``small:8x8`` hypothesis space (``hypotheses``) and is evaluated on the reference space
 (``eval_hypotheses``): a window of the 65-world observer costs a sixth of the 1,025-world
 one, so the 15-minute budget holds 1.6 M windows instead of 200 k, and on the reference
@@ -106,14 +109,15 @@ class MousePPOConfig:
     # "scripted_uncertain": the same around the controller with aim="uncertain" (it picks
     # the pucks by the belief; needs observation "frames+belief"), at the task's defaults;
     # "": the MLP alone (brax's make_ppo_networks as it is)
-    residual: str = ""
+    residual: str = "scripted_uncertain"
 
     def __post_init__(self):
         if self.residual not in RESIDUALS:
             raise ValueError(f"residual must be one of {RESIDUALS}, got {self.residual!r}")
         if self.residual == "scripted_uncertain" and self.observation != "frames+belief":
             raise ValueError('residual="scripted_uncertain" reads the belief summary: it needs '
-                             f'observation="frames+belief", got {self.observation!r}')
+                             f'observation="frames+belief", got {self.observation!r} (residual='
+                             '"" or "scripted" for a policy without it)')
         if self.kind != RUN_KIND:
             raise ValueError(f"MousePPOConfig.kind must be {RUN_KIND!r}, got {self.kind!r}")
         if self.task not in TARGETS:
@@ -155,8 +159,10 @@ class MousePPOConfig:
 
     @classmethod
     def from_json(cls, text: str) -> "MousePPOConfig":
-        # runs from before these fields trained unclipped and fed every input as normalised
-        return config_from_json(cls, text, defaults=dict(obs_clip=0.0, obs_min_std=0.0))
+        # runs from before these fields trained unclipped, fed every input as normalised and
+        # had no residual
+        return config_from_json(cls, text, defaults=dict(obs_clip=0.0, obs_min_std=0.0,
+                                                         residual=""))
 
 
 def make_env(cfg: MousePPOConfig, split: str = "train") -> MouseEnv:

@@ -7,8 +7,8 @@ Runs ``brax.training.agents.ppo.train.train``, imported and unchanged, on
 ``physim_<task>_mouse`` (:class:`physim.mouse.MouseEnv`, the train split) with the settings
 of :class:`agents.mouse_ppo.MousePPOConfig`. ``--episodes N`` trains on N x 96 windows (the
 windows of N full-length games; games that end sooner leave room for more of them);
-``--timesteps W`` on W windows; neither: the default budget (196,608 windows, 2,048
-full-length games), the one measured in docs/mouse.md. brax rounds the budget up to whole
+``--timesteps W`` on W windows; neither: the default budget (1,572,864 windows on
+``small:8x8``, 16,384 full-length games), the one measured in docs/mouse.md. brax rounds the budget up to whole
 updates per epoch.
 
 Writes ``DIR/config.json`` (the MousePPOConfig, first), ``DIR/metrics.jsonl`` (one line per

@@ -360,6 +360,7 @@ def test_residual_policy_starts_at_the_scripted_controller(env):
     with pytest.raises(ValueError, match="residual must be one of"):
         MousePPOConfig(residual="planner")
     assert MousePPOConfig.from_json('{"task": "mass"}').residual == ""  # older runs
+    assert MousePPOConfig().residual == "scripted_uncertain"            # the default
 
 
 def test_networks_feed_unvaried_inputs_as_zero():
@@ -414,6 +415,7 @@ def test_train_mouse_runs_brax_ppo_and_evaluate_plays_it(tmp_path, capsys):
     assert summary["steps"] == 96 and summary["task"] == "mass"
     cfg = MousePPOConfig.from_json((run / "config.json").read_text())
     assert cfg.num_timesteps == 96 and cfg.hypotheses == SMALL and is_mouse_run(run)
+    assert cfg.residual == "scripted_uncertain"      # the default: PPO around the controller
     rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in rows if r["kind"] == "episode"] == [32, 64, 96]
     assert all("episode/policy_loss" in r for r in rows if r["kind"] == "episode")
