@@ -37,9 +37,9 @@ import jax.numpy as jnp
 
 from agents.mouse_evaluation import MousePolicy
 from physim.actions import N_OBJECTS
-from physim.observer import TARGETS
 from physim.hypotheses import FORCE_PAIRS
 from physim.mouse import MAX_CURSOR_SPEED, MOUSE_FEATURES, WINDOW_FRAMES
+from physim.observer import TARGETS
 
 # the window's frames [10, 4 pucks, (m, phi, x, y)] open the observation
 _FRAMES = WINDOW_FRAMES * 4 * 4

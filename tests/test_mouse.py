@@ -315,7 +315,7 @@ def test_networks_clip_normalised_inputs():
     obs = jnp.array([[0.1, -0.2, 0.0, 0.3, 0.5, -0.4]])
     out = {}
     for clip in (5.0, 0.0):
-        net = network_factory(MousePPOConfig(obs_clip=clip, obs_min_std=0.0))(
+        net = network_factory(MousePPOConfig(obs_clip=clip, obs_min_std=0.0, residual=""))(
             6, 3, preprocess_observations_fn=running_statistics.normalize)
         params = net.policy_network.init(key)
         f = lambda o: net.policy_network.apply(norm, params, o)  # noqa: E731
@@ -375,7 +375,7 @@ def test_networks_feed_unvaried_inputs_as_zero():
     obs = jnp.array([[0.1, -0.2, 0.7, 0.3, 0.5, -0.4]])
     outs = {}
     for min_std in (1e-4, 0.0):
-        net = network_factory(MousePPOConfig(obs_clip=0.0, obs_min_std=min_std))(
+        net = network_factory(MousePPOConfig(obs_clip=0.0, obs_min_std=min_std, residual=""))(
             6, 3, preprocess_observations_fn=running_statistics.normalize)
         params = net.policy_network.init(jax.random.PRNGKey(0))
         outs[min_std] = [net.policy_network.apply(norm, params, o)
