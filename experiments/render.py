@@ -3,8 +3,8 @@
     python -m experiments.render --run DIR --condition K --out FILE.mp4
     python -m experiments.render --model {random,eig} --task {mass,force} --condition K \\
         --out FILE.gif [--hypotheses small:MxF] [--frames T]
-    python -m experiments.render --model random_mouse --task {mass,force} --condition K \\
-        --out FILE.gif [--hypotheses small:MxF]
+    python -m experiments.render --model {random_mouse,scripted_mouse} --task {mass,force} \\
+        --condition K --out FILE.gif [--hypotheses small:MxF] [--aim {far,uncertain}]
     common options: [--split {train,test}] [--seed S] [--fps 15] [--dpi 80] [--every 4]
 
 ``--run`` plays the greedy policy of the trained run in DIR (its latest checkpoint, as
@@ -36,7 +36,8 @@ with --model, a condition out of range, an unknown extension, ...) exit with cod
 ``error:`` line before anything is compiled.
 
 The free-mouse task (docs/mouse.md): ``--run`` of an ``experiments.train_mouse`` run (brax's
-deterministic policy) or ``--model random_mouse`` (uniform actions in [-1, 1]^3) draws the
+deterministic policy), ``--model random_mouse`` (uniform actions in [-1, 1]^3) or
+``--model scripted_mouse`` (:mod:`agents.mouse_scripted` at its defaults, ``--aim``) draws the
 game the same way, one segment per 10-frame window (segment 0: the passive window's last 10
 frames, the first observation), the held puck as the controlled one, and the window's
 velocity and button in the title.
@@ -60,7 +61,7 @@ from typing import Iterable, Optional
 import numpy as np
 
 EXTENSIONS = (".mp4", ".gif")
-MODELS = ("random", "eig", "random_mouse")
+MODELS = ("random", "eig", "random_mouse", "scripted_mouse")
 BASE_SIZE_IN = (8.0, 3.6)  # figure size in inches: 640 x 288 pixels at the default dpi 80
 PUCK_COLOURS = ("#1f77b4", "#2ca02c", "#9467bd", "#8c564b")
 ATTRACT, REPEL = "#1f5fbf", "#d62728"
@@ -577,6 +578,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--run", type=Path, help="a training run directory (its greedy policy)")
     ap.add_argument("--model", choices=MODELS, help="a policy without a run")
     ap.add_argument("--task", choices=TARGETS, help="with --model")
+    ap.add_argument("--aim", choices=("far", "uncertain"), default="far",
+                    help="with --model scripted_mouse (agents.mouse_scripted.AIMS)")
     ap.add_argument("--hypotheses", default=None, help="with --model: 'reference' (default) "
                     "or 'small:MxF'")
     ap.add_argument("--frames", type=int, default=None, help="with --model: frames per action "
@@ -635,7 +638,8 @@ def _check_condition(ap, args) -> None:
 
 
 def _mouse_game(ap, args) -> Game:
-    """The mouse game of ``--run`` (a mouse run) or ``--model random_mouse``; usage errors
+    """The mouse game of ``--run`` (a mouse run) or ``--model random_mouse`` /
+    ``scripted_mouse``; usage errors
     exit 2 before anything is compiled."""
     from agents import mouse_evaluation, mouse_ppo
 
@@ -657,14 +661,20 @@ def _mouse_game(ap, args) -> Game:
         policy, label = mouse_evaluation.brax_policy(brax_policy), "mouse PPO (deterministic)"
     else:
         if args.task is None:
-            ap.error("--model random_mouse needs --task")
+            ap.error(f"--model {args.model} needs --task")
         try:
             space = args.hypotheses or "reference"
             cfg = mouse_ppo.MousePPOConfig(task=args.task, seed=args.seed, hypotheses=space,
                                            eval_hypotheses=space)
         except ValueError as e:
             ap.error(str(e))
-        policy, label = mouse_evaluation.random_mouse_policy(), "random mouse actions"
+        if args.model == "scripted_mouse":
+            from agents.mouse_scripted import scripted_mouse_policy
+
+            policy = scripted_mouse_policy(aim=args.aim, task=args.task)
+            label = f"scripted mouse (aim {args.aim})"
+        else:
+            policy, label = mouse_evaluation.random_mouse_policy(), "random mouse actions"
     _check_condition(ap, args)
     env = mouse_ppo.make_eval_env(cfg, args.split)
     import jax
@@ -678,8 +688,8 @@ def main(argv: Optional[list] = None) -> int:
     args = ap.parse_args(argv)
     from agents.mouse_ppo import is_mouse_run
 
-    if args.model == "random_mouse" or (args.run is not None and args.model is None
-                                        and is_mouse_run(args.run)):
+    mouse_model = args.model in ("random_mouse", "scripted_mouse")
+    if mouse_model or (args.run is not None and args.model is None and is_mouse_run(args.run)):
         game = _mouse_game(ap, args)
         return _write(args, game)
     cfg = _config(ap, args)

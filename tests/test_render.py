@@ -128,6 +128,31 @@ def test_render_random_game_gif_and_mp4(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["game.gif", "game.mp4"]
 
 
+def test_render_scripted_mouse_game(tmp_path, capsys):
+    """--model scripted_mouse draws the belief-aimed controller's game, one segment per
+    10-frame window, and the game is the one experiments.evaluate's player records."""
+    import jax
+
+    from agents import mouse_evaluation
+    from agents.mouse_ppo import MousePPOConfig, make_eval_env
+    from agents.mouse_scripted import AIMS, scripted_mouse_policy
+
+    out = tmp_path / "mouse.gif"
+    info = _run(["--model", "scripted_mouse", "--aim", "uncertain", "--task", "force",
+                 "--hypotheses", "small:4x4", "--condition", "3", "--dpi", str(DPI),
+                 "--every", "5", "--out", str(out)], capsys)
+    assert out.exists() and info["bytes"] == out.stat().st_size > 0
+    assert info["policy"] == "scripted mouse (aim uncertain)"
+    aim = next(a for a in render._parser()._actions if a.dest == "aim")
+    assert tuple(aim.choices) == AIMS and aim.default == "far"
+    env = make_eval_env(MousePPOConfig(task="force", hypotheses="small:4x4",
+                                       eval_hypotheses="small:4x4"), "test")
+    played = mouse_evaluation.play(env, scripted_mouse_policy(aim="uncertain", task="force"),
+                                   jax.random.PRNGKey(0), np.array([3]))
+    assert info["actions"] == int(played["done_step"][0])
+    assert info["done"] == bool(played["solved"][0])
+
+
 def test_play_game_matches_the_evaluation(tmp_path):
     """The rendered game is the game agents.evaluation plays (same policy key handling aside):
     the beliefs start uniform, the bits add up and the positions are the observations'."""
@@ -157,6 +182,8 @@ BAD = [
     ["--model", "random", "--task", "mass", "--condition", "20"],
     ["--model", "random", "--task", "mass", "--condition", "-1"],
     ["--model", "random_mouse", "--task", "mass", "--condition", "20"],
+    ["--model", "scripted_mouse", "--condition", "0"],
+    ["--model", "scripted_mouse", "--task", "mass", "--aim", "nearest", "--condition", "0"],
     ["--model", "random", "--task", "mass", "--condition", "0", "--split", "train",
      "--hypotheses", "small:9"],
     ["--run", "no/such/run", "--condition", "0"],
