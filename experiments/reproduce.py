@@ -15,7 +15,8 @@ conditions, times one decision of the belief network against the planner's scori
   their test games (``eval.jsonl``; a belief run also ``search/eval.jsonl``, its games with
   ``evaluate --search`` :data:`SEARCH_PROPOSALS`, the row "belief + search"); ``baselines/<task>_{random,random_train,eig}/...``: the
   baselines' games (random on the training conditions draws the Figure 3a/b baseline);
-* ``reproduce.json``: the settings, the wall time of the call and of each job, and the same of
+* ``reproduce.json``: the settings, the machine (cores, CPU model, jax's version:
+  :func:`machine_description`), the wall time of the call and of each job, and the same of
   every earlier call into DIR (``earlier_calls``; the report lists them);
 * ``jax_cache/``: JAX's persistent compilation cache of the workers (unless
   ``--no-compile-cache`` or ``$JAX_COMPILATION_CACHE_DIR``, which is used instead): programs
@@ -365,6 +366,24 @@ def analyse(out: Path, scale: Scale, settings: dict) -> dict:
     return f
 
 
+def machine_description(cpuinfo: Path = Path("/proc/cpuinfo")) -> str:
+    """One line naming what produced the numbers: CPU cores, architecture, CPU model (Linux's
+    ``cpuinfo``; ``platform.processor()`` elsewhere) and jax's version. Trained agents'
+    floats follow XLA's code for the CPU, so a rerun on another model can move them."""
+    import jax
+
+    model = ""
+    try:
+        for line in cpuinfo.read_text().splitlines():
+            if line.lower().startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    model = model or platform.processor() or "unknown CPU"
+    return f"{os.cpu_count()} CPU cores ({platform.machine()}, {model}; jax {jax.__version__})"
+
+
 def earlier_calls(out: Path) -> list[dict]:
     """The earlier calls into ``out`` (oldest first: command, wall_s and the jobs' timings),
     from its ``reproduce.json``, so that a report built over several calls (for example the
@@ -451,7 +470,7 @@ def main(argv=None):
     settings = dict(command="python -m experiments.reproduce " + " ".join(
                         sys.argv[1:] if argv is None else argv),
                     mode=name, wall_s=wall, jobs=args.jobs,
-                    machine=f"{os.cpu_count()} CPU cores ({platform.machine()})",
+                    machine=machine_description(),
                     **dataclasses.asdict(scale), timings=sorted(jobs, key=lambda r: r["job"]))
     settings["episodes_asked"] = {f"{t}_{m}": scale.episodes_of(m)
                                   for t in TARGETS for m in scale.models()}

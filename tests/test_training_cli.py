@@ -295,6 +295,18 @@ def test_reproduce_analysis_writes_figures_stats_report(run4, tmp_path):
     assert "| mass | belief + search |" in report
 
 
+def test_reproduce_names_the_cpu_model(tmp_path):
+    """reproduce.json's machine line names the CPU model (trained floats follow XLA's code for
+    it) and jax's version; without a readable cpuinfo it still names cores and jax."""
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor\t: 0\nvendor_id\t: AuthenticAMD\nmodel name\t: Test CPU 9000\n")
+    line = reproduce.machine_description(info)
+    assert "Test CPU 9000" in line and f"jax {jax.__version__}" in line
+    assert line.startswith(f"{os.cpu_count()} CPU cores (")
+    bare = reproduce.machine_description(tmp_path / "missing")
+    assert "Test CPU" not in bare and f"jax {jax.__version__}" in bare
+
+
 def test_reproduce_compile_cache_folder(tmp_path, monkeypatch):
     """reproduce's workers keep compiled programs in DIR/jax_cache unless told not to or
     JAX_COMPILATION_CACHE_DIR is set (then JAX uses that itself); the worker initializer
