@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Callable
 
 import jax.numpy as jnp
+import numpy as np
 
 from physim._brax import brax  # noqa: F401  (brax, without mujoco's import-time print)
 from brax.training import networks as brax_networks, types
@@ -42,7 +43,8 @@ from agents import mouse_scripted, ppo_compat
 from agents.config import (TrainConfig, config_from_json, make_env as make_discrete_env,
                            parse_hypotheses)
 from physim.conditions import SPLITS
-from physim.mouse import MAX_WINDOWS, MouseEnv
+from physim.mouse import MAX_WINDOWS, MOUSE_FEATURES, WINDOW_FRAMES, MouseEnv
+from physim.physics.state import N_PUCKS
 from physim.observer import TARGETS
 
 ppo_compat.ensure()  # brax's PPO calls jax.device_put_replicated (gone in jax 0.10)
@@ -65,6 +67,19 @@ RESIDUALS = ("", "scripted", "scripted_uncertain")
 # with residual="scripted": added to the std's pre-softplus output, so the initial std before
 # tanh is about softplus(-1) = 0.31 instead of softplus(0) = 0.69 (brax's tanh_normal)
 RESIDUAL_STD_OFFSET = -1.0
+RESIDUAL_INPUTS = ("all", "physical")
+
+
+def physical_inputs() -> np.ndarray:
+    """bool [243]: the entries of the "frames+belief" mouse observation whose meaning and
+    distribution do not depend on the hypothesis space (``residual_inputs="physical"``): the
+    frames [160], the cursor [2], the pucks [16], the cursor's offsets [12] and the mouse
+    features [10]; not the target and mismatched entropies [2], the factor marginals [30],
+    the actions taken [1] or the entropy left per puck and pair [10] (physim.belief_obs's
+    blocks, in its order)."""
+    frames, mouse = WINDOW_FRAMES * N_PUCKS * 4, MOUSE_FEATURES
+    belief = [False] * (2 + 30 + 1) + [True] * (2 + 16 + 12) + [False] * 10
+    return np.asarray([True] * frames + belief + [True] * mouse)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,10 +125,25 @@ class MousePPOConfig:
     # the pucks by the belief; needs observation "frames+belief"), at the task's defaults;
     # "": the MLP alone (brax's make_ppo_networks as it is)
     residual: str = "scripted_uncertain"
+    # what the residual's MLP reads (the controller and the value network always read all):
+    # "all" the whole observation; "physical" the frames, the cursor, the pucks, the cursor's
+    # offsets and the mouse features, without the entries whose distribution depends on the
+    # hypothesis space (entropies, factor marginals, actions taken, entropy left), which are
+    # fed as the normaliser's mean (0 after normalisation); see PHYSICAL_INPUTS
+    residual_inputs: str = "all"
 
     def __post_init__(self):
         if self.residual not in RESIDUALS:
             raise ValueError(f"residual must be one of {RESIDUALS}, got {self.residual!r}")
+        if self.residual_inputs not in RESIDUAL_INPUTS:
+            raise ValueError(f"residual_inputs must be one of {RESIDUAL_INPUTS}, got "
+                             f"{self.residual_inputs!r}")
+        if self.residual_inputs != "all" and (not self.residual
+                                              or self.observation != "frames+belief"):
+            raise ValueError(f'residual_inputs={self.residual_inputs!r} masks the belief '
+                             'summary of a residual policy: it needs a residual and '
+                             f'observation="frames+belief" (got residual={self.residual!r}, '
+                             f'observation={self.observation!r})')
         if self.residual == "scripted_uncertain" and self.observation != "frames+belief":
             raise ValueError('residual="scripted_uncertain" reads the belief summary: it needs '
                              f'observation="frames+belief", got {self.observation!r} (residual='
@@ -199,7 +229,7 @@ def network_factory(cfg: MousePPOConfig) -> Callable:
                              policy_hidden_layer_sizes=cfg.policy_layers,
                              value_hidden_layer_sizes=cfg.value_layers,
                              init_noise_std=cfg.init_noise_std, residual=cfg.residual,
-                             residual_task=cfg.task)
+                             residual_task=cfg.task, residual_inputs=cfg.residual_inputs)
 
 
 def clipped_ppo_networks(observation_size, action_size,
@@ -207,15 +237,16 @@ def clipped_ppo_networks(observation_size, action_size,
                          obs_clip: float = 0.0, obs_min_std: float = 0.0,
                          policy_hidden_layer_sizes=(32,) * 4,
                          value_hidden_layer_sizes=(256,) * 5, init_noise_std: float = 1.0,
-                         residual: str = "", residual_task: str = "mass"):
+                         residual: str = "", residual_task: str = "mass",
+                         residual_inputs: str = "all"):
     """``ppo_networks.make_ppo_networks`` whose preprocessing (brax's running normalisation,
     as ``ppo.train`` passes it) is followed by a clip to [-obs_clip, obs_clip] (0: none),
     as brax's ``running_statistics.normalize(max_abs_value=...)`` would do, and by zeroing
     the inputs whose running std (``params.std``, the normaliser's state) is at most
     ``obs_min_std`` (0: none): in training they were constant, so normalised to 0 there. The
     other arguments are ``make_ppo_networks``'s (their defaults too), named here so that
-    brax's checkpoint records them. ``residual``: as :class:`MousePPOConfig`'s, with the
-    controller's task ``residual_task``."""
+    brax's checkpoint records them. ``residual`` and ``residual_inputs``: as
+    :class:`MousePPOConfig`'s, with the controller's task ``residual_task``."""
     if obs_clip > 0 or obs_min_std > 0:
         inner = preprocess_observations_fn
 
@@ -233,24 +264,43 @@ def clipped_ppo_networks(observation_size, action_size,
         value_hidden_layer_sizes=value_hidden_layer_sizes, init_noise_std=init_noise_std)
     if residual not in RESIDUALS:
         raise ValueError(f"residual must be one of {RESIDUALS}, got {residual!r}")
+    if residual_inputs not in RESIDUAL_INPUTS:
+        raise ValueError(f"residual_inputs must be one of {RESIDUAL_INPUTS}, got "
+                         f"{residual_inputs!r}")
     if residual:
         aim = "uncertain" if residual == "scripted_uncertain" else "far"
         controller = mouse_scripted.scripted_mouse_policy(aim=aim, task=residual_task)
-        nets = nets.replace(policy_network=_scripted_residual(nets.policy_network, controller))
+        keep = None
+        if residual_inputs == "physical":
+            keep = physical_inputs()
+            if observation_size != keep.size:
+                raise ValueError(f'residual_inputs="physical" needs the {keep.size}-entry '
+                                 f'"frames+belief" observation, got {observation_size}')
+        nets = nets.replace(policy_network=_scripted_residual(nets.policy_network, controller,
+                                                              keep))
+    elif residual_inputs != "all":
+        raise ValueError(f"residual_inputs={residual_inputs!r} needs a residual policy")
     return nets
 
 
-def _scripted_residual(policy_network, controller):
+def _scripted_residual(policy_network, controller, keep=None):
     """brax's policy network whose output [..., 6] (pre-tanh mean [3] | std before softplus
     [3]) gets atanh(0.95 x ``controller``'s action) added to its mean and
     RESIDUAL_STD_OFFSET to its std, and whose last layer starts at 0.01 x brax's init: the
     MLP learns a correction to agents.mouse_scripted, which reads the raw observation
-    (before brax's normalisation)."""
+    (before brax's normalisation). ``keep`` (bool [D] or None): the MLP reads only those
+    entries; the others are replaced by the normaliser's running mean (0 when not
+    normalising), so they reach it as 0."""
     act = controller.act
     base = policy_network.apply
 
     def apply(processor_params, policy_params, obs):
-        out = base(processor_params, policy_params, obs)
+        seen = obs
+        if keep is not None:
+            fill = getattr(processor_params, "mean", None)
+            fill = jnp.zeros_like(obs) if fill is None else jnp.broadcast_to(fill, obs.shape)
+            seen = jnp.where(jnp.asarray(keep), obs, fill)
+        out = base(processor_params, policy_params, seen)
         mean = jnp.arctanh(0.95 * act(None, None, obs))
         shift = jnp.concatenate([mean, jnp.full_like(mean, RESIDUAL_STD_OFFSET)], axis=-1)
         return out + shift
