@@ -273,7 +273,7 @@ def clipped_ppo_networks(observation_size, action_size,
         keep = None
         if residual_inputs == "physical":
             keep = physical_inputs()
-            if observation_size != keep.size:
+            if int(np.prod(observation_size)) != keep.size:  # brax passes an int or a shape
                 raise ValueError(f'residual_inputs="physical" needs the {keep.size}-entry '
                                  f'"frames+belief" observation, got {observation_size}')
         nets = nets.replace(policy_network=_scripted_residual(nets.policy_network, controller,

@@ -90,7 +90,7 @@ def parse_args(argv=None):
     budget.add_argument("--timesteps", type=int, default=None, help="train on W windows")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--hypotheses", default=None, help="'reference' (default) or 'small:MxF'")
+    ap.add_argument("--hypotheses", default=None, help="'reference' or 'small:MxF' (default: MousePPOConfig's, small:8x8)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a MousePPOConfig field, e.g. --set num_envs=16 (repeatable)")
     ap.add_argument("--no-progress", action="store_true")
