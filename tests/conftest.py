@@ -1,6 +1,7 @@
 """Shared fixtures."""
 
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -16,12 +17,15 @@ def _share_compiled_programs() -> None:
     and every CLI child process (they inherit the environment) load a program another one
     already compiled instead of compiling it again (most of the suite's time is XLA
     compiling the physics; a cached program is the same executable, so results are
-    unchanged). A fresh folder per session, unless JAX_COMPILATION_CACHE_DIR is set."""
+    unchanged). A fresh folder per session, unless JAX_COMPILATION_CACHE_DIR is set; the
+    process that made it removes it when the session ends (pytest_sessionfinish)."""
+    global _OWN_CACHE
     if "JAX_COMPILATION_CACHE_DIR" in os.environ:
         return
     run = os.environ.get("PYTEST_XDIST_TESTRUNUID") or f"pid{os.getpid()}"
     folder = Path(tempfile.gettempdir()) / f"physim-test-jax-cache-{run}"
     os.environ["JAX_COMPILATION_CACHE_DIR"] = str(folder)
+    _OWN_CACHE = folder
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
     import jax
 
@@ -30,7 +34,15 @@ def _share_compiled_programs() -> None:
                       float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 
 
+_OWN_CACHE = None
 _share_compiled_programs()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """The session's compilation cache (about 50 MB) goes when the session that made it
+    ends: the xdist controller's, after its workers have finished."""
+    if _OWN_CACHE is not None and not hasattr(session.config, "workerinput"):
+        shutil.rmtree(_OWN_CACHE, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")

@@ -363,6 +363,49 @@ def test_residual_policy_starts_at_the_scripted_controller(env):
     assert MousePPOConfig().residual == "scripted_uncertain"            # the default
 
 
+def test_physical_residual_inputs_hide_the_belief_block_from_the_mlp(env):
+    """residual_inputs="physical": the residual's MLP does not see the space-dependent
+    belief entries (entropies, factor marginals, actions taken, entropy left), which are fed
+    as the normaliser's mean; it still sees the frames, the pucks and the mouse features,
+    and the controller still reads the whole observation."""
+    from brax.training.acme import running_statistics
+
+    from agents.mouse_ppo import network_factory, physical_inputs
+
+    keep = physical_inputs()
+    assert keep.shape == (env.observation_size,) and int(keep.sum()) == 200
+    d = env.observation_size
+    assert keep[:160].all() and keep[d - 10:].all() and not keep[d - 20:d - 10].any()
+    obs = jnp.stack([env.reset_to(c).obs for c in range(3)])
+    norm = running_statistics.update(
+        running_statistics.init_state(jax.ShapeDtypeStruct((d,), jnp.float32)),
+        jnp.concatenate([obs, obs + 0.1]))
+    controller = scripted_mouse_policy(aim="uncertain", task="force").act
+    mlp = {}
+    for inputs in ("all", "physical"):
+        net = network_factory(MousePPOConfig(task="force", residual_inputs=inputs))(
+            d, 3, preprocess_observations_fn=running_statistics.normalize)
+        params = net.policy_network.init(jax.random.PRNGKey(0))
+        params["params"] = jax.tree.map(lambda w: 100.0 * w, params["params"])  # MLP matters
+
+        def correction(o):  # the MLP's part of the mean
+            mean = net.policy_network.apply(norm, params, o)[:, :3]
+            return np.asarray(mean - jnp.arctanh(0.95 * controller(None, None, o)))
+
+        base = correction(obs)
+        hidden = int(np.flatnonzero(~keep)[5])                  # a factor marginal
+        seen = int(np.flatnonzero(keep)[170])                   # a puck's coordinate
+        mlp[inputs] = [np.max(np.abs(correction(obs.at[:, i].add(0.3)) - base))
+                       for i in (hidden, seen)]
+    assert mlp["physical"][0] == 0.0 and mlp["physical"][1] > 1e-3
+    assert mlp["all"][0] > 1e-3                                 # what the mask removes
+    assert MousePPOConfig.from_json('{"task": "mass"}').residual_inputs == "all"
+    with pytest.raises(ValueError, match="needs a residual"):
+        MousePPOConfig(residual="", residual_inputs="physical")
+    with pytest.raises(ValueError, match="residual_inputs must be one of"):
+        MousePPOConfig(residual_inputs="belief")
+
+
 def test_networks_feed_unvaried_inputs_as_zero():
     """An input whose running std is at most obs_min_std (it never varied in training, where
     it normalised to 0) is fed as 0 whatever its value; the others pass as normalised."""
