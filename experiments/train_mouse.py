@@ -33,9 +33,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from agents.mouse_ppo import MousePPOConfig, make_env, ppo_kwargs
+from agents.mouse_ppo import MousePPOConfig, make_env, network_factory, ppo_kwargs
 from experiments import runs
-from physim.mouse import MAX_WINDOWS
+from physim.mouse import ACTION_SIZE, MAX_WINDOWS
 from physim.observer import TARGETS
 
 from physim._brax import brax  # noqa: F401  (brax, without mujoco's import-time print)
@@ -129,7 +129,11 @@ def config_from_args(ap, args) -> MousePPOConfig:
         except ValueError:
             ap.error(f"--set {item!r}: {value!r} is not a {kind.__name__}")
     try:
-        return MousePPOConfig(**overrides)
+        cfg = MousePPOConfig(**overrides)
+        # the networks are built once here (host-side, nothing traced), so that a setting
+        # they refuse fails before --out is written, not inside brax's train
+        network_factory(cfg)(make_env(cfg, "train").observation_size, ACTION_SIZE)
+        return cfg
     except ValueError as e:
         ap.error(str(e))
 

@@ -499,10 +499,12 @@ def test_train_mouse_usage_errors(tmp_path, capsys):
     from experiments import train_mouse
 
     for bad in (["--episodes", "0"], ["--set", "num_envs=3"], ["--set", "kind=x"],
-                ["--set", "nope=1"], ["--episodes", "1", "--timesteps", "5"]):
+                ["--set", "nope=1"], ["--episodes", "1", "--timesteps", "5"],
+                ["--set", "residual=", "--set", "residual_inputs=physical"]):
         with pytest.raises(SystemExit) as e:
             train_mouse.main(["--out", str(tmp_path / "x")] + bad)
         assert e.value.code == 2
+        assert not (tmp_path / "x").exists()  # nothing written: the next try may use it
     capsys.readouterr()
     with pytest.raises(SystemExit) as e:  # an unwritable --out: one line, nothing else
         train_mouse.main(["--out", "/proc/physim-test-out/run"])

@@ -366,30 +366,46 @@ def test_reproduce_staggers_each_models_two_tasks():
     assert reproduce.staggered(("random",)) == [("mass", "random"), ("force", "random")]
 
 
-def _timed_job(name, seconds):
+def _timed_job(name, seconds, write=None, wait_for=None, timeout=120.0):
+    """A pool job: touches ``write`` when it starts, waits (at most ``timeout`` s) for
+    ``wait_for`` to exist, then sleeps ``seconds``; says whether it saw ``wait_for``."""
     import time
     start = time.time()
+    if write:
+        Path(write).touch()
+    saw = None
+    if wait_for:
+        while not Path(wait_for).exists() and time.time() < start + timeout:
+            time.sleep(0.02)
+        saw = Path(wait_for).exists()
     time.sleep(seconds)
-    return {"job": name, "start": start, "end": time.time()}
+    return {"job": name, "start": start, "end": time.time(), "saw": saw}
 
 
-def test_pool_keeps_a_family_apart():
+def test_pool_keeps_a_family_apart(tmp_path):
     """run_pool starts a job beside one of its own family (they compile the same programs)
-    only when nothing else can run; otherwise the next job in order that can."""
+    only when nothing else can run; otherwise the next job in order that can. Ordered by
+    events, not by sleeps: a1 runs until c has started (with a2 scheduled in c's place, c
+    would wait for a1's end and a1 would time out), so the test holds on a loaded machine,
+    where the workers' start-up can take longer than any sleep."""
     from experiments.workers import next_job, run_pool
 
     fam = ["a", "b", "a", None, "b"]
     assert next_job([0, 1, 2], fam, set()) == 0
     assert next_job([2, 3, 4], fam, {"a"}) == 1  # 2 waits for its family; 3 has none
     assert next_job([2, 4], fam, {"a", "b"}) == 0  # every one waits: the first starts
-    work = [(_timed_job, ("a1", 1.0)), (_timed_job, ("a2", 0.1)), (_timed_job, ("c", 0.1))]
+    c_started = str(tmp_path / "c_started")
+    work = [(_timed_job, ("a1", 0.1, None, c_started)), (_timed_job, ("a2", 0.1)),
+            (_timed_job, ("c", 0.1, c_started))]
     with pytest.raises(ValueError):
         run_pool(work, 2, "test", progress=False, families=["a"])
     got = {r["job"]: r for r in run_pool(work, 2, "test", progress=False,
                                           families=["a", "a", "c"])}
-    # in order a2 would start beside a1; it starts once c (taken instead) or a1 has ended
-    assert got["a2"]["start"] >= min(got["a1"]["end"], got["c"]["end"])
+    # in order a2 would start beside a1; c is taken instead, while a1 still runs
+    assert got["a1"]["saw"] is True
     assert got["c"]["start"] < got["a1"]["end"]
+    # and a2 starts only once a1 or c has ended
+    assert got["a2"]["start"] >= min(got["a1"]["end"], got["c"]["end"])
 
 
 def test_reproduce_families_and_the_first_baseline_second(tmp_path):
