@@ -18,13 +18,7 @@ def _share_compiled_programs() -> None:
     already compiled instead of compiling it again (most of the suite's time is XLA
     compiling the physics; a cached program is the same executable, so results are
     unchanged). A fresh folder per session, unless JAX_COMPILATION_CACHE_DIR is set; the
-    process that made it removes it when the session ends (pytest_sessionfinish).
-
-    Only for a distributed session (``-n N``, the README's ``make test``): the workers
-    inherit the folder. A session in one process does without it, since there JAX 0.10.2
-    crashed (a segmentation fault in the cache's ``executable.serialize()``, in
-    test_render's mouse game after some 200 tests, 2026-12-21) and it has no second worker
-    to share with."""
+    process that made it removes it when the session ends (pytest_sessionfinish)."""
     global _OWN_CACHE
     if "JAX_COMPILATION_CACHE_DIR" in os.environ:
         return
@@ -41,11 +35,7 @@ def _share_compiled_programs() -> None:
 
 
 _OWN_CACHE = None
-
-
-def pytest_configure(config):
-    if not hasattr(config, "workerinput") and getattr(config.option, "numprocesses", None):
-        _share_compiled_programs()
+_share_compiled_programs()
 
 
 def pytest_sessionfinish(session, exitstatus):
