@@ -68,6 +68,9 @@ RESIDUALS = ("", "scripted", "scripted_uncertain")
 # tanh is about softplus(-1) = 0.31 instead of softplus(0) = 0.69 (brax's tanh_normal)
 RESIDUAL_STD_OFFSET = -1.0
 RESIDUAL_INPUTS = ("all", "physical")
+# MousePPOConfig.residual_inputs's default: "physical" where a residual policy reads the
+# "frames+belief" observation, "all" otherwise (resolved on creation; config.json holds it)
+AUTO = "auto"
 
 
 def physical_inputs() -> np.ndarray:
@@ -129,15 +132,20 @@ class MousePPOConfig:
     # "all" the whole observation; "physical" the frames, the cursor, the pucks, the cursor's
     # offsets and the mouse features, without the entries whose distribution depends on the
     # hypothesis space (entropies, factor marginals, actions taken, entropy left), which are
-    # fed as the normaliser's mean (0 after normalisation); see PHYSICAL_INPUTS
-    residual_inputs: str = "all"
+    # fed as the normaliser's mean (0 after normalisation); see physical_inputs. "auto" (the
+    # default) resolves on creation to "physical" where there is a residual and the
+    # "frames+belief" observation, else to "all"; runs from before the field read as "all"
+    residual_inputs: str = AUTO
 
     def __post_init__(self):
         if self.residual not in RESIDUALS:
             raise ValueError(f"residual must be one of {RESIDUALS}, got {self.residual!r}")
+        if self.residual_inputs == AUTO:
+            object.__setattr__(self, "residual_inputs", "physical" if self.residual and (
+                self.observation == "frames+belief") else "all")
         if self.residual_inputs not in RESIDUAL_INPUTS:
-            raise ValueError(f"residual_inputs must be one of {RESIDUAL_INPUTS}, got "
-                             f"{self.residual_inputs!r}")
+            raise ValueError(f"residual_inputs must be one of {RESIDUAL_INPUTS + (AUTO,)}, "
+                             f"got {self.residual_inputs!r}")
         if self.residual_inputs != "all" and (not self.residual
                                               or self.observation != "frames+belief"):
             raise ValueError(f'residual_inputs={self.residual_inputs!r} masks the belief '
@@ -189,10 +197,10 @@ class MousePPOConfig:
 
     @classmethod
     def from_json(cls, text: str) -> "MousePPOConfig":
-        # runs from before these fields trained unclipped, fed every input as normalised and
-        # had no residual
+        # runs from before these fields trained unclipped, fed every input as normalised, had
+        # no residual and fed the residual's MLP every input
         return config_from_json(cls, text, defaults=dict(obs_clip=0.0, obs_min_std=0.0,
-                                                         residual=""))
+                                                         residual="", residual_inputs="all"))
 
 
 def make_env(cfg: MousePPOConfig, split: str = "train") -> MouseEnv:

@@ -399,7 +399,14 @@ def test_physical_residual_inputs_hide_the_belief_block_from_the_mlp(env):
                        for i in (hidden, seen)]
     assert mlp["physical"][0] == 0.0 and mlp["physical"][1] > 1e-3
     assert mlp["all"][0] > 1e-3                                 # what the mask removes
-    assert MousePPOConfig.from_json('{"task": "mass"}').residual_inputs == "all"
+    assert MousePPOConfig.from_json('{"task": "mass"}').residual_inputs == "all"  # older
+    # the default resolves on creation: "physical" for a residual on frames+belief
+    assert MousePPOConfig().residual_inputs == "physical"
+    assert MousePPOConfig(residual="").residual_inputs == "all"
+    assert MousePPOConfig(residual="scripted", observation="frames").residual_inputs == "all"
+    for cfg in (MousePPOConfig(), MousePPOConfig(residual=""),
+                MousePPOConfig(residual_inputs="all")):
+        assert MousePPOConfig.from_json(cfg.to_json()) == cfg
     with pytest.raises(ValueError, match="needs a residual"):
         MousePPOConfig(residual="", residual_inputs="physical")
     with pytest.raises(ValueError, match="residual_inputs must be one of"):
