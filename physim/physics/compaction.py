@@ -51,52 +51,28 @@ def masked_indices(mask, cap: int):
     return count, take
 
 
-# Up to this many worlds, a mask that needs more than one buffer of ``cap`` is solved on the
-# whole batch in one pass instead (``on_subset``).
+# Up to this many worlds a batch counts as small: its buffers of ``cap`` are larger
+# fractions of it (physim.physics.stepper._multi_cap, physim.physics.toi).
 DENSE_MAX = 4096
 
 
-def on_subset(mask, fn, ops, out, cap: int, dense_max: int = DENSE_MAX):
+def on_subset(mask, fn, ops, out, cap: int):
     """``out`` with the worlds where ``mask`` replaced by ``fn``'s results.
 
     mask: bool [N]; ops: pytree of [N, ...] arrays, the inputs; out: pytree of [N, ...]
     arrays, what the worlds outside ``mask`` get (and the structure of fn's result);
-    fn(ops, valid) gets ``cap`` of the worlds (or all N) and a bool mask of which are real
-    (padding / unmasked entries must be harmless; their results are dropped).
+    fn(ops, valid) gets ``cap`` of the worlds and a bool [cap] mask of which are real
+    (padding entries must be harmless; their results are dropped). The masked worlds are
+    taken ``cap`` at a time in a ``lax.while_loop`` (no pass when the mask is empty).
 
-    Small batches (N <= dense_max, e.g. one observer episode of 1,025 worlds, whose
-    hypotheses restart together and mostly touch together) take one branch of a switch:
-    nothing, one gathered buffer of ``cap``, or fn on all N worlds; several passes of
-    ``cap`` cost more there than one pass over the whole batch, since the solver's fixed
-    cost per pass (its many small branches) dominates. Larger batches use ``_on_subset_loop``,
-    where buffers of ``cap`` stay in cache.
+    One loop for every batch size, so ``fn`` is compiled once. Small batches (one observer
+    episode) had a three-way switch until 2026-12-21: nothing, one gathered buffer of
+    ``cap``, or ``fn`` on all N worlds in one pass. That put the general contact solver
+    twice in every frame's program (a quarter of env.step's HLO); since the observer
+    simulates pruned blocks of 512 worlds, the loop is as fast (docs/observer_pruning.md,
+    "Compile time").
     """
-    n = mask.shape[0]
-    if n > dense_max or cap >= n:
-        return _on_subset_loop(mask, fn, ops, out, cap)
-    count = jnp.sum(mask.astype(jnp.int32))
-    branches = [lambda ops, out: out,
-                lambda ops, out: _gathered(mask, fn, ops, out, cap),
-                lambda ops, out: _whole(mask, fn, ops, out)]
-    index = (count > 0).astype(jnp.int32) + (count > cap).astype(jnp.int32)
-    return jax.lax.switch(index, branches, ops, out)
-
-
-def _gathered(mask, fn, ops, out, cap: int):
-    """One buffer of ``cap`` worlds (count(mask) <= cap): gather, fn, scatter."""
-    n = mask.shape[0]
-    tmap = jax.tree_util.tree_map
-    idx = masked_indices(mask, cap)[1](jnp.int32(0))
-    sub = tmap(lambda a: jnp.take(a, idx, axis=0, mode="clip"), ops)
-    res = fn(sub, idx < n)
-    return tmap(lambda o, r: o.at[idx].set(r, mode="drop"), out, res)
-
-
-def _whole(mask, fn, ops, out):
-    """fn on all worlds, its results kept where ``mask``."""
-    res = fn(ops, mask)
-    return jax.tree_util.tree_map(
-        lambda o, r: jnp.where(mask.reshape(mask.shape + (1,) * (r.ndim - 1)), r, o), out, res)
+    return _on_subset_loop(mask, fn, ops, out, cap)
 
 
 def _on_subset_loop(mask, fn, ops, out, cap: int):
