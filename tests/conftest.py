@@ -1,5 +1,6 @@
 """Shared fixtures."""
 
+import gc
 import os
 import shutil
 import tempfile
@@ -43,6 +44,23 @@ def pytest_sessionfinish(session, exitstatus):
     ends: the xdist controller's, after its workers have finished."""
     if _OWN_CACHE is not None and not hasattr(session.config, "workerinput"):
         shutil.rmtree(_OWN_CACHE, ignore_errors=True)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _free_compiled_programs():
+    """Every compiled program is dropped after each test module (``jax.clear_caches``).
+
+    XLA's CPU backend maps each program's kernels into memory one by one: an env.step
+    program holds about 2,000 of the process's memory mappings, Linux allows 65,530
+    (vm.max_map_count), and JAX's caches keep every program alive. The one-process suite,
+    which compiles some 2,600 programs, crashed when it ran out of them (a segfault or an
+    abort inside XLA's compile or the cache's serialize, always in the same late test).
+    A later module that needs a program again loads it from the persistent cache."""
+    yield
+    import jax
+
+    jax.clear_caches()
+    gc.collect()
 
 
 @pytest.fixture(scope="session")
