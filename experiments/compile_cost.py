@@ -4,8 +4,10 @@
 
 Compiling dominates short runs (``reproduce --quick``, the tests): every distinct program
 carries the physics. This prints, for ``jit(env.step)`` on the reference space: compile
-seconds, lines of the optimised HLO, and the median step time; and the first-call and
-steady rates of a 40-frame rollout of E episodes x 1,024 hypotheses (E = 8, 32). To compare
+seconds, lines of the optimised HLO, the memory mappings the program holds (Linux; a
+process may hold vm.max_map_count of them, docs/physics.md) and the median step time;
+and the first-call and steady rates of a 40-frame rollout of E episodes x 1,024
+hypotheses (E = 8, 32). To compare
 with an older commit, check it out (``git worktree add OLD REV``) and run this file against
 each tree in one command (the file imports physim from PYTHONPATH)::
 
@@ -38,6 +40,15 @@ def _median_s(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
+def _memory_maps():
+    """The process's memory mappings (Linux: lines of /proc/self/maps), else None."""
+    try:
+        with open("/proc/self/maps") as f:
+            return sum(1 for _ in f)
+    except OSError:
+        return None
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.compile_cost",
                                  description=__doc__.splitlines()[0])
@@ -48,9 +59,12 @@ def main(argv=None) -> int:
     out = {}
     env = PhysimEnv("mass", split="test")
     state = env.reset_to(0)
+    maps = _memory_maps()
     t0 = time.perf_counter()
     step = jax.jit(env.step).lower(state, jnp.int32(200)).compile()
     out["step_compile_s"] = time.perf_counter() - t0
+    if maps is not None:  # what the program holds of the process's vm.max_map_count
+        out["step_memory_maps"] = _memory_maps() - maps
     out["step_hlo_lines"] = len(step.as_text().splitlines())
     jax.block_until_ready(step(state, jnp.int32(200)))
     out["step_ms"] = 1e3 * _median_s(lambda i: step(state, jnp.int32(100 + 50 * i)),

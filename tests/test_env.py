@@ -256,9 +256,11 @@ def test_target_index_is_an_argument_one_program_for_both_tasks():
     shared = {t: jax.jit(lambda s, a, i, e=e: e.with_target_index(i).step(s, a))
               for t, e in envs.items()}
     a = jnp.int32(618)
+    # the references step eagerly: both tasks' eager steps share one compiled physics
+    # program (the observer's), where a jit of each env's step would compile two
     for i, t in enumerate(O.TARGETS):
         got = shared["mass"](s0, a, np.int32(i))
-        want = jax.jit(envs[t].step)(envs[t].reset_to(0), a)
+        want = envs[t].step(envs[t].reset_to(0), a)
         np.testing.assert_allclose(got.reward, want.reward, atol=1e-6)
         np.testing.assert_allclose(got.metrics["mismatched_bits"],
                                    want.metrics["mismatched_bits"], atol=1e-6)
@@ -280,8 +282,8 @@ def test_target_index_is_an_argument_one_program_for_both_tasks():
         assert getattr(force, attr) == getattr(envs["force"], attr), attr
     assert force.program_key is envs["mass"].program_key is not envs["force"].program_key
     assert force._reset_table() is envs["mass"]._reset_table()
-    got = jax.jit(force.step)(force.reset_to(0), a)
-    want = jax.jit(envs["force"].step)(envs["force"].reset_to(0), a)
+    got = force.step(force.reset_to(0), a)
+    want = envs["force"].step(envs["force"].reset_to(0), a)
     np.testing.assert_allclose(got.reward, want.reward, atol=1e-6)
     np.testing.assert_allclose(got.obs, want.obs, atol=1e-6)
     with pytest.raises(ValueError):
