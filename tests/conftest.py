@@ -51,7 +51,7 @@ def _free_compiled_programs():
     """Every compiled program is dropped after each test module (``jax.clear_caches``).
 
     XLA's CPU backend maps each program's kernels into memory one by one: an env.step
-    program holds about 2,000 of the process's memory mappings, Linux allows 65,530
+    program holds about 2,200 of the process's memory mappings, Linux allows 65,530
     (vm.max_map_count), and JAX's caches keep every program alive. The one-process suite,
     which compiles some 2,600 programs, crashed when it ran out of them (a segfault or an
     abort inside XLA's compile or the cache's serialize, always in the same late test).
