@@ -3,7 +3,7 @@
 #   make test   creates .venv if missing, installs physim with its test extra, runs the tests
 VENV ?= .venv
 PY := $(VENV)/bin/python
-PYTEST_ARGS ?= -q -n 2 --dist loadfile
+PYTEST_ARGS ?= -q -n 2 --dist loadfile --no-loadscope-reorder
 
 $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)

@@ -46,21 +46,55 @@ def pytest_sessionfinish(session, exitstatus):
         shutil.rmtree(_OWN_CACHE, ignore_errors=True)
 
 
-@pytest.fixture(scope="module", autouse=True)
+# The test modules that take longest, slowest first (seconds per module on one of `make
+# test`'s two workers, 2026-12-21: 173, 138, 102, 101, 101, 100, 84, 77, 68, 63, 58, 53, 51,
+# 36, 27; the rest under 10).
+# Run in this order, and with --no-loadscope-reorder (Makefile), xdist hands each worker
+# the next longest module, so both finish together; xdist's own order is by test count.
+SLOWEST_FIRST = ("test_belief.py", "test_env.py", "test_observer.py", "test_training_cli.py",
+                 "test_render.py", "test_physics_api.py", "test_docs.py", "test_planner.py",
+                 "test_physics_fidelity.py", "test_mouse.py", "test_search.py",
+                 "test_pruning.py", "test_agents.py", "test_physics_invariants.py",
+                 "test_parallel.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    """The modules of SLOWEST_FIRST first, in its order, then the others as collected (a
+    stable sort: the tests of a module keep their order)."""
+    rank = {name: i for i, name in enumerate(SLOWEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
+def _memory_maps():
+    """(the process's memory mappings, the most it may hold), or None off Linux."""
+    try:
+        with open("/proc/self/maps") as f:
+            held = f.read().count("\n")
+        with open("/proc/sys/vm/max_map_count") as f:
+            return held, int(f.read())
+    except (OSError, ValueError):
+        return None
+
+
+@pytest.fixture(autouse=True)
 def _free_compiled_programs():
-    """Every compiled program is dropped after each test module (``jax.clear_caches``).
+    """Every compiled program is dropped (``jax.clear_caches``) after a test that leaves the
+    process holding over half the memory mappings it may have.
 
     XLA's CPU backend maps each program's kernels into memory one by one: an env.step
     program holds about 2,200 of the process's memory mappings, Linux allows 65,530
     (vm.max_map_count), and JAX's caches keep every program alive. The one-process suite,
     which compiles some 2,600 programs, crashed when it ran out of them (a segfault or an
     abort inside XLA's compile or the cache's serialize, always in the same late test).
-    A later module that needs a program again loads it from the persistent cache."""
+    Clearing after every module instead cost some 900 extra small compiles under `make
+    test`; a program needed again loads from the persistent cache."""
     yield
-    import jax
+    maps = _memory_maps()
+    if maps is not None and maps[0] > maps[1] // 2:
+        import jax
 
-    jax.clear_caches()
-    gc.collect()
+        jax.clear_caches()
+        gc.collect()
 
 
 @pytest.fixture(scope="session")
