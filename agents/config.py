@@ -85,6 +85,11 @@ class TrainConfig:
     # (what the greedy argmax needs) that the agent's own one action per state does not
     # give. Each costs one more observer step. Needs gamma = 0 and replay.
     label_actions: int = 0
+    # how labelled actions are scored: 0 = as above; M > 0 = the search's score
+    # (agents.search.subset_gains): all of a state's labelled actions simulated at once over
+    # its M most probable hypotheses, the most probable as the truth, so a label costs
+    # M + 1 worlds instead of the alive hypotheses (the search plays with that score)
+    label_hypotheses: int = 0
     # training start states: 0 = the spec's 60 training conditions; N > 0 = N conditions
     # drawn with the reference recipe from another generator
     # (physim.conditions.draw_conditions), so that a learner cannot fit its first decisions
@@ -138,7 +143,10 @@ class TrainConfig:
         if self.label_actions and (self.gamma != 0 or not self.replay):
             raise ValueError("label_actions needs gamma = 0 (a labelled action has no next "
                              "state) and a replay buffer (replay_capacity > 0)")
-        for name in ("replay_capacity", "train_conditions"):
+        if self.label_hypotheses and not self.label_actions:
+            raise ValueError("label_hypotheses scores labelled actions: it needs "
+                             "label_actions > 0")
+        for name in ("replay_capacity", "train_conditions", "label_hypotheses"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
                 raise ValueError(f"TrainConfig.{name} must be an int >= 0, got {v!r}")

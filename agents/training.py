@@ -42,11 +42,12 @@ import numpy as np
 from physim._brax import State  # brax's, without mujoco's import-time print
 from flax import struct
 
-from agents import dqn, exploration
+from agents import dqn, exploration, search
 from agents.sharding import Layout, abstract
 from agents import replay as rb
 from agents.dqn import QTrainState
 from agents.networks import program_model, uses_target_network
+from physim import observer as O
 
 RECORD_FIELDS = ("target_bits", "mismatched_bits", "steps", "loss", "epsilon", "condition")
 
@@ -143,19 +144,42 @@ def _with_labelled(cfg, env, state: State, trans: rb.Transitions, key, key_truth
                    layout: Layout) -> rb.Transitions:
     """The step's E transitions followed by E x M labelled ones (M = ``cfg.label_actions``):
     per episode M actions drawn uniformly from its state before the step, each with its
-    expected reward (:meth:`physim.env.PhysimEnv.expected_reward`), done = 1 (not taken:
+    expected reward (:meth:`physim.env.PhysimEnv.expected_reward`), or with
+    ``cfg.label_hypotheses`` its search score (:func:`_subset_labels`); done = 1 (not taken:
     no next state; gamma is 0). Returns Transitions [E * (1 + M)]."""
     e, m = cfg.n_envs, cfg.label_actions
     extra = exploration.random_actions(key, (e * m,))                     # [E * M]
-    # each episode's state M times over, one flat batch (the observer's batching of the
-    # pruned simulation then sees one batch axis, as in a step)
-    states = jax.tree.map(lambda x: jnp.repeat(x, m, axis=0), state)
-    score = lambda st, a, k: env.expected_reward(st, a, k, cfg.expected_truths)  # noqa: E731
-    gains = layout.map_envs(score)(states, extra, jax.random.split(key_truth, e * m))
+    if cfg.label_hypotheses:
+        gains = _subset_labels(cfg, env, state, extra.reshape(e, m), key_truth,
+                               layout).reshape(e * m)
+    else:
+        # each episode's state M times over, one flat batch (the observer's batching of
+        # the pruned simulation then sees one batch axis, as in a step)
+        states = jax.tree.map(lambda x: jnp.repeat(x, m, axis=0), state)
+        score = lambda st, a, k: env.expected_reward(st, a, k, cfg.expected_truths)  # noqa: E731
+        gains = layout.map_envs(score)(states, extra, jax.random.split(key_truth, e * m))
     obs = jnp.repeat(trans.obs, m, axis=0)                                # [E * M, D]
     labelled = rb.Transitions(obs=obs, action=extra, reward=gains, next_obs=obs,
                               done=jnp.ones((e * m,), jnp.float32))
     return jax.tree.map(lambda a, b: jnp.concatenate([a, b]), trans, labelled)
+
+
+def _subset_labels(cfg, env, state: State, actions, key, layout: Layout):
+    """Search scores of each episode's labelled actions (actions int32 [E, M]; returns
+    float32 [E, M], bits): :func:`agents.search.subset_gains` over the episode's
+    ``cfg.label_hypotheses`` most probable hypotheses (at most H), the most probable as the
+    truth, all M actions of a state in one simulation."""
+    space = O.space_arrays(env.space)
+    scfg = search.SearchConfig(proposals=1, hypotheses=min(cfg.label_hypotheses, space.size),
+                               top_k=1)
+    force = jnp.asarray(env.target == "force")
+
+    def one(st, acts, k):
+        ep = st.pipeline_state
+        return search.subset_gains(scfg, env.cfg_world, env.cfg_obs, space, force, ep.belief,
+                                   ep.world, ep.cursor, acts, k)["gain"]
+
+    return layout.map_envs(one)(state, actions, jax.random.split(key, cfg.n_envs))
 
 
 def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
