@@ -2,7 +2,7 @@
 
 Compilation dominates (about 10 s per distinct physics program on a 2-core CPU), so most
 tests share one small space (4 x 4 hypotheses) and a few compiled programs: eager single
-episodes, jit(step), brax's training wrappers (jit of vmap over 2 episodes), and the reference
+episodes, brax's training wrappers (jit of vmap over 2 episodes), and the reference
 32 x 32 space (eager, single episode).
 """
 
@@ -139,21 +139,6 @@ def test_done_rule(env, rollout):
     assert float(out.done) == 1.0 and int(out.info["n_actions"]) == MAX_ACTIONS
 
 
-def test_jit_step_matches_eager(env, rollout):
-    step = jax.jit(env.step)
-    s0 = rollout[0]
-    a = jnp.int32(618)
-    s_jit = step(s0, a)
-    s_eager = env.step(s0, 618)
-    np.testing.assert_allclose(s_jit.obs, s_eager.obs, rtol=1e-5, atol=1e-5)
-    np.testing.assert_allclose(s_jit.reward, s_eager.reward, atol=1e-5)
-    np.testing.assert_allclose(s_jit.info["log_posterior"], s_eager.info["log_posterior"],
-                               atol=1e-4)
-    assert s_jit.obs.dtype == jnp.float32 and s_jit.done.dtype == jnp.float32
-    s_jit2 = step(s_jit, jnp.int32(3))
-    assert int(s_jit2.info["n_actions"]) == 2
-
-
 def test_vmap_and_brax_training_wrappers():
     # training.wrap = VmapWrapper (vmap of reset over a batch of rngs, vmap of step) +
     # EpisodeWrapper + AutoResetWrapper; jitted, as brax's trainers run it
@@ -166,6 +151,17 @@ def test_vmap_and_brax_training_wrappers():
     idx = np.asarray(s.info["condition"])
     assert ((0 <= idx) & (idx < 3)).all()
     np.testing.assert_array_equal(s.info["true_forces"], SPACE.forces[CONDS.force_index[idx]])
+    # the jitted, vmapped step is the eager step of each episode
+    first = step(s, jnp.asarray([618, 3], jnp.int32))
+    for i, a in enumerate((618, 3)):
+        one = jax.tree_util.tree_map(lambda x: x[i], s)
+        eager = env.step(one, a)
+        np.testing.assert_allclose(first.obs[i], eager.obs, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(first.reward[i], eager.reward, atol=1e-5)
+        np.testing.assert_allclose(first.info["log_posterior"][i], eager.info["log_posterior"],
+                                   atol=1e-4)
+        assert int(first.info["n_actions"][i]) == int(eager.info["n_actions"]) == 1
+    assert not np.allclose(first.obs[0], first.obs[1])  # two different episodes
     any_done = np.zeros(2, bool)
     for a in ([618, 3], [5, 640], [1, 2]):
         s = step(s, jnp.asarray(a, jnp.int32))
