@@ -443,19 +443,21 @@ def _alive(log_prior):
     return log_prior >= top - jnp.float32(PRUNE_MARGIN)
 
 
-def _pruned_flat(cfg: WorldConfig, cfg_obs: ObserverConfig, world: PuckState, true_masses,
+def _pruned_flat(cfg: WorldConfig, window: int, world: PuckState, true_masses,
                  true_forces, obj, path, hyp_masses, hyp_forces, log_prior, active,
                  features: bool = False):
     """Flat episodes as in :func:`_simulate_flat`, plus log_prior [E, H] (normalised or not)
-    and active bool [E] (an inactive episode simulates no hypothesis: log-likelihood 0).
+    and active bool [E] (an inactive episode simulates no hypothesis).
 
-    Returns (final world [E] with impulses, observation [E, T, 4, 4], log-likelihood [E, H],
-    alive bool [E, H]). Alive hypotheses get exactly the log-likelihood of the full
-    computation (same physics per world, same features, same order of the sums); the others
-    (pruned) get the smallest log-likelihood of their episode's alive ones. With ``features``
-    also (speed, direction) float32 [E, W, H, R, 4] x 2: each alive hypothesis' simulated
-    speeds and directions per window and frame (zeros for pruned hypotheses and for frames
-    past T); the rest of the computation is unchanged.
+    Returns (final world [E] with impulses, observation [E, T, 4, 4], sq_speed and sq_angle
+    [E, W, H, 4] (zeros where not simulated), alive bool [E, H]; the simulated ones). Alive
+    hypotheses get exactly the sums of the full computation (same physics per world, same
+    features, same order of the sums); :func:`_pruned_log_likelihood` makes them
+    log-likelihoods. The likelihood's settings are not arguments, so every ObserverConfig
+    with the same windows shares this program. With ``features`` also (speed, direction)
+    float32 [E, W, H, R, 4] x 2: each alive hypothesis' simulated speeds and directions per
+    window and frame (zeros for pruned hypotheses and for frames past T); the rest of the
+    computation is unchanged.
 
     Layout: the E observed worlds run first, alone (W windows; the state at each window's
     start is kept). Then every (episode, window, alive hypothesis) is one world of R frames
@@ -466,9 +468,8 @@ def _pruned_flat(cfg: WorldConfig, cfg_obs: ObserverConfig, world: PuckState, tr
     ``rollout_flat`` of a static size; errors are scattered back into [E, W, H, 4] buffers.
     """
     e, h = hyp_masses.shape[:2]
-    window = cfg_obs.window_frames
-    n_windows = cfg_obs.n_windows
     n_frames = path.shape[1]
+    n_windows = -(-n_frames // window)
     final, starts, pos, vel = _observed_windows(cfg, window, world, true_masses, true_forces,
                                                 obj, path)
     observation = observation_features(pos, vel)
@@ -525,12 +526,8 @@ def _pruned_flat(cfg: WorldConfig, cfg_obs: ObserverConfig, world: PuckState, tr
     if features:
         init += (jnp.zeros((n, window, N_PUCKS), jnp.float32),) * 2
     res = jax.lax.while_loop(lambda c: c[0] * blk < count, body, init)
-    sq_speed, sq_angle = res[1], res[2]
     shape = (e, n_windows, h, N_PUCKS)
-    log_lik = pool_log_likelihood(cfg_obs, sq_speed.reshape(shape), sq_angle.reshape(shape))
-    floor = jnp.min(jnp.where(alive, log_lik, jnp.inf), axis=-1, keepdims=True)
-    log_lik = jnp.where(active[:, None], jnp.where(alive, log_lik, floor), 0.0)
-    out = (final, observation, log_lik, alive)
+    out = (final, observation, res[1].reshape(shape), res[2].reshape(shape), alive)
     if features:
         fshape = (e, n_windows, h, window, N_PUCKS)
         out += (res[3].reshape(fshape), res[4].reshape(fshape))
@@ -541,22 +538,35 @@ _PRUNED_TRAILING = _IN_TRAILING + (1, 0)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
-def _pruned_any(cfg: WorldConfig, cfg_obs: ObserverConfig, features: bool, world, true_masses,
+def _pruned_any(cfg: WorldConfig, window: int, features: bool, world, true_masses,
                 true_forces, obj, path, hyp_masses, hyp_forces, log_prior, active):
     """_pruned_flat for any leading episode axes (numpy broadcasting between arguments)."""
     args = (world, true_masses, true_forces, obj, path, hyp_masses, hyp_forces, log_prior,
             active)
     batch, flat = flatten_batch(args, jax.tree_util.tree_leaves(_PRUNED_TRAILING))
-    out = _pruned_flat(cfg, cfg_obs, *flat, features=features)
+    out = _pruned_flat(cfg, window, *flat, features=features)
     return jax.tree_util.tree_map(lambda a: a.reshape(batch + a.shape[1:]), out)
 
 
 @functools.lru_cache(maxsize=None)
-def _pruned_fn(cfg: WorldConfig, cfg_obs: ObserverConfig, features: bool = False):
+def _pruned_fn(cfg: WorldConfig, window: int, features: bool = False):
     """_pruned_any with the vmap rule of :func:`_simulate_fn` (a vmapped call is the same call
     with one more episode axis, so the alive count and the block loop span all episodes)."""
-    return self_batching(functools.partial(_pruned_any, cfg, cfg_obs, features),
+    return self_batching(functools.partial(_pruned_any, cfg, window, features),
                          jax.tree_util.tree_leaves(_PRUNED_TRAILING))
+
+
+def _pruned_log_likelihood(cfg_obs: ObserverConfig, sq_speed, sq_angle, alive, active):
+    """Log-likelihoods [..., H] of the pruned path's sums (sq_* [..., W, H, 4], alive
+    [..., H], active [...] or []): pooled as the full path pools them for the alive
+    hypotheses; a pruned one gets the smallest of its episode's alive ones; an inactive
+    episode gets 0 for all."""
+    log_lik = pool_log_likelihood(cfg_obs, sq_speed, sq_angle)
+    floor = jnp.min(jnp.where(alive, log_lik, jnp.inf), axis=-1, keepdims=True)
+    return jnp.where(jnp.asarray(active)[..., None], jnp.where(alive, log_lik, floor), 0.0)
+
+
+_pruned_log_likelihood_jit = jax.jit(_pruned_log_likelihood, static_argnums=0)
 
 
 def simulate_log_likelihood(cfg_world: WorldConfig, cfg_obs: ObserverConfig,
@@ -609,9 +619,11 @@ def simulate_log_likelihood(cfg_world: WorldConfig, cfg_obs: ObserverConfig,
             jnp.asarray(true_forces, jnp.float32), jnp.asarray(obj, jnp.int32),
             jnp.asarray(path, jnp.float32), jnp.asarray(hyp_masses, jnp.float32),
             jnp.asarray(hyp_forces, jnp.float32), jnp.asarray(log_prior, jnp.float32), active)
+    final, observation, sq_speed, sq_angle, alive, *per_frame = _pruned_fn(
+        cfg_world, cfg_obs.window_frames, features)(*args)
+    log_lik = _pruned_log_likelihood_jit(cfg_obs, sq_speed, sq_angle, alive, active)
     if features:
-        return _pruned_fn(cfg_world, cfg_obs, True)(*args)
-    final, observation, log_lik, _ = _pruned_fn(cfg_world, cfg_obs)(*args)
+        return (final, observation, log_lik, alive, *per_frame)
     return final, observation, log_lik
 
 
