@@ -18,8 +18,11 @@ def _share_compiled_programs() -> None:
     and every CLI child process (they inherit the environment) load a program another one
     already compiled instead of compiling it again (most of the suite's time is XLA
     compiling the physics; a cached program is the same executable, so results are
-    unchanged). A fresh folder per session, unless JAX_COMPILATION_CACHE_DIR is set; the
-    process that made it removes it when the session ends (pytest_sessionfinish)."""
+    unchanged). Every program is kept, however fast it compiled, as reproduce's workers
+    keep them: the two workers, and the programs that the clearing below drops, share some
+    800 small ones (the suite took 559 s instead of about 605 s with only programs of a
+    second or more kept). A fresh folder per session, unless JAX_COMPILATION_CACHE_DIR is
+    set; the process that made it removes it when the session ends (pytest_sessionfinish)."""
     global _OWN_CACHE
     if "JAX_COMPILATION_CACHE_DIR" in os.environ:
         return
@@ -27,7 +30,7 @@ def _share_compiled_programs() -> None:
     folder = Path(tempfile.gettempdir()) / f"physim-test-jax-cache-{run}"
     os.environ["JAX_COMPILATION_CACHE_DIR"] = str(folder)
     _OWN_CACHE = folder
-    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     import jax
 
     jax.config.update("jax_compilation_cache_dir", str(folder))
@@ -47,15 +50,15 @@ def pytest_sessionfinish(session, exitstatus):
 
 
 # The test modules that take longest, slowest first (seconds per module on one of `make
-# test`'s two workers, 2026-12-21: 173, 138, 102, 101, 101, 100, 84, 77, 68, 63, 58, 53, 51,
-# 36, 27; the rest under 10).
+# test`'s two workers, 2026-12-21, every program cached: 146, 110, 105, 86, 86, 81, 73, 71,
+# 66, 62, 44, 39, 38, 31, 30; the rest under 10).
 # Run in this order, and with --no-loadscope-reorder (Makefile), xdist hands each worker
 # the next longest module, so both finish together; xdist's own order is by test count.
-SLOWEST_FIRST = ("test_belief.py", "test_env.py", "test_observer.py", "test_training_cli.py",
-                 "test_render.py", "test_physics_api.py", "test_docs.py", "test_planner.py",
-                 "test_physics_fidelity.py", "test_mouse.py", "test_search.py",
-                 "test_pruning.py", "test_agents.py", "test_physics_invariants.py",
-                 "test_parallel.py")
+SLOWEST_FIRST = ("test_belief.py", "test_env.py", "test_physics_api.py", "test_planner.py",
+                 "test_render.py", "test_training_cli.py", "test_docs.py", "test_mouse.py",
+                 "test_search.py", "test_physics_fidelity.py", "test_pruning.py",
+                 "test_observer.py", "test_agents.py", "test_parallel.py",
+                 "test_physics_invariants.py")
 
 
 def pytest_collection_modifyitems(config, items):
