@@ -50,15 +50,17 @@ def pytest_sessionfinish(session, exitstatus):
 
 
 # The test modules that take longest, slowest first (seconds per module on one of `make
-# test`'s two workers, 2026-12-21, every program cached: 146, 110, 105, 86, 86, 81, 73, 71,
-# 66, 62, 44, 39, 38, 31, 30; the rest under 10).
+# test`'s two workers, 2026-12-21: 173, 138, 102, 101, 101, 100, 84, 77, 68, 63, 58, 53, 51,
+# 36, 27; the rest under 10). The order also decides which programs a worker finds
+# compiled: with every program cached this order ran the suite in 559 and 582 s, the
+# modules re-sorted by that run's times in 615 s.
 # Run in this order, and with --no-loadscope-reorder (Makefile), xdist hands each worker
 # the next longest module, so both finish together; xdist's own order is by test count.
-SLOWEST_FIRST = ("test_belief.py", "test_env.py", "test_physics_api.py", "test_planner.py",
-                 "test_render.py", "test_training_cli.py", "test_docs.py", "test_mouse.py",
-                 "test_search.py", "test_physics_fidelity.py", "test_pruning.py",
-                 "test_observer.py", "test_agents.py", "test_parallel.py",
-                 "test_physics_invariants.py")
+SLOWEST_FIRST = ("test_belief.py", "test_env.py", "test_observer.py", "test_training_cli.py",
+                 "test_render.py", "test_physics_api.py", "test_docs.py", "test_planner.py",
+                 "test_physics_fidelity.py", "test_mouse.py", "test_search.py",
+                 "test_pruning.py", "test_agents.py", "test_physics_invariants.py",
+                 "test_parallel.py")
 
 
 def pytest_collection_modifyitems(config, items):
