@@ -20,9 +20,10 @@ def _share_compiled_programs() -> None:
     compiling the physics; a cached program is the same executable, so results are
     unchanged). Every program is kept, however fast it compiled, as reproduce's workers
     keep them: the two workers, and the programs that the clearing below drops, share some
-    800 small ones (the suite took 559 s instead of about 605 s with only programs of a
-    second or more kept). A fresh folder per session, unless JAX_COMPILATION_CACHE_DIR is
-    set; the process that made it removes it when the session ends (pytest_sessionfinish)."""
+    800 small ones (the suite: 559, 582 and 603 s in three runs, against 603 and 611 s with
+    only programs of a second or more kept). A fresh folder per session, unless
+    JAX_COMPILATION_CACHE_DIR is set; the process that made it removes it when the session
+    ends (pytest_sessionfinish)."""
     global _OWN_CACHE
     if "JAX_COMPILATION_CACHE_DIR" in os.environ:
         return
