@@ -21,16 +21,36 @@ from physim.physics.box2d_reference import box2d_rollout
 from physim.scenes import random_scenes, spread_scenes
 
 
+SCENE_CHUNK = 16
+"""Scenes per physics call of :func:`scene_errors`: any number of scenes runs one compiled
+program (the last chunk is padded with its first scene), so the fidelity tests' scene sets of
+1 to 160 share one compile."""
+
+
+def _rollout_chunks(cfg, sc):
+    """physim's positions [N, T, 4, 2] of the scenes, SCENE_CHUNK worlds per call."""
+    out = []
+    for lo in range(0, sc.n, SCENE_CHUNK):
+        idx = np.arange(lo, lo + SCENE_CHUNK)
+        idx = np.where(idx < sc.n, idx, lo)  # padding repeats the chunk's first scene
+        s = physim.PuckState(pos=jnp.asarray(sc.pos[idx], jnp.float32),
+                             vel=jnp.asarray(sc.vel[idx], jnp.float32))
+        traj = physim.rollout(cfg, s, np.asarray(sc.masses[idx], np.float32),
+                              np.asarray(sc.forces[idx], np.float32),
+                              np.asarray(sc.obj[idx], np.int32),
+                              np.asarray(sc.path[idx], np.float32))
+        out.append(np.swapaxes(np.asarray(traj.pos), 0, 1)[:min(SCENE_CHUNK, sc.n - lo)])
+    return np.concatenate(out, 0)
+
+
 def scene_errors(cfg, sc, progress=False):
     """Per scene and frame the largest puck position error (metres) against pybox2d, [N, T],
     and pybox2d's positions [N, T, 4, 2]."""
-    s = physim.PuckState(pos=jnp.asarray(sc.pos, jnp.float32),
-                         vel=jnp.asarray(sc.vel, jnp.float32))
-    traj = np.asarray(physim.rollout(cfg, s, sc.masses, sc.forces, sc.obj, sc.path).pos)
+    traj = _rollout_chunks(cfg, sc)
     ref = np.stack([box2d_rollout(cfg, sc.pos[k], sc.vel[k], sc.masses[k], sc.forces[k],
                                   sc.obj[k], sc.path[k])[0]
                     for k in tqdm(range(sc.n), disable=not progress, desc="pybox2d")])
-    errs = np.linalg.norm(np.swapaxes(traj, 0, 1) - ref, axis=-1).max(-1)
+    errs = np.linalg.norm(traj - ref, axis=-1).max(-1)
     return errs, ref
 
 
