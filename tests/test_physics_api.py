@@ -11,7 +11,18 @@ import physim
 from physim.scenes import random_scenes
 
 CFG = physim.WorldConfig()
-SC = random_scenes(seed=5, n=6, n_frames=12)
+SC = random_scenes(seed=5, n=6, n_frames=40)  # the scenes end with a wall contact
+# physim.step inside jit, the scenes' arrays as arguments: one compiled program serves every
+# test below that steps the 6 scenes (each distinct physics program is seconds of compile)
+_STEP = jax.jit(lambda s, masses, forces, obj, cursor: physim.step(CFG, s, masses, forces, obj,
+                                                                   cursor))
+
+
+def STEP(s, masses, forces, obj, cursor):
+    """_STEP on explicit warm-start impulses (a fresh state's None would be another trace)."""
+    return _STEP(s.with_solver_state(), jnp.asarray(masses, jnp.float32),
+                 jnp.asarray(forces, jnp.float32), jnp.asarray(obj, jnp.int32),
+                 jnp.asarray(cursor, jnp.float32))
 
 
 def _state(i=slice(None)):
@@ -24,7 +35,7 @@ def test_single_world_shapes():
     s2 = physim.step(CFG, s, SC.masses[0], SC.forces[0], int(SC.obj[0]), SC.path[0, 0])
     assert s2.pos.shape == (4, 2) and s2.vel.shape == (4, 2)
     traj = physim.rollout(CFG, s, SC.masses[0], SC.forces[0], int(SC.obj[0]), SC.path[0])
-    assert traj.pos.shape == (12, 4, 2) and traj.vel.shape == (12, 4, 2)
+    assert traj.pos.shape == (40, 4, 2) and traj.vel.shape == (40, 4, 2)
 
 
 def test_batched_equals_vmapped_equals_one_by_one():
@@ -35,15 +46,19 @@ def test_batched_equals_vmapped_equals_one_by_one():
     for k in range(SC.n):
         one = physim.rollout(CFG, _state(k), SC.masses[k], SC.forces[k], int(SC.obj[k]),
                              SC.path[k])
-        np.testing.assert_allclose(np.asarray(one.pos), np.asarray(batched.pos)[:, k],
+        # a batch of one rounds differently: 1e-6 m over the first 12 frames, and contacts
+        # grow it to about 1e-5 m by frame 40
+        np.testing.assert_allclose(np.asarray(one.pos)[:12], np.asarray(batched.pos)[:12, k],
                                    atol=1e-6)
+        np.testing.assert_allclose(np.asarray(one.pos), np.asarray(batched.pos)[:, k],
+                                   atol=1e-4)
 
 
 def test_rollout_equals_repeated_steps_and_is_deterministic():
     traj = physim.rollout(CFG, _state(), SC.masses, SC.forces, SC.obj, SC.path)
     s = _state()
     for t in range(SC.path.shape[1]):
-        s = physim.step(CFG, s, SC.masses, SC.forces, SC.obj, SC.path[:, t])
+        s = STEP(s, SC.masses, SC.forces, SC.obj, SC.path[:, t])
         np.testing.assert_allclose(np.asarray(s.pos), np.asarray(traj.pos[t]), atol=1e-6)
     again = physim.rollout(CFG, _state(), SC.masses, SC.forces, SC.obj, SC.path)
     np.testing.assert_array_equal(np.asarray(traj.pos), np.asarray(again.pos))
@@ -54,21 +69,20 @@ def test_blocked_rollout_equals_one_block_with_the_same_final_impulses():
     trajectory and the final warm-start impulses of one block, and of repeated steps."""
     from physim.physics.stepper import rollout_flat
 
-    sc = random_scenes(seed=11, n=7, n_frames=12)
-    s = physim.PuckState(pos=jnp.asarray(sc.pos, jnp.float32),
-                         vel=jnp.asarray(sc.vel, jnp.float32))
+    sc = SC
+    s = _state()
     args = (s, jnp.asarray(sc.masses, jnp.float32), jnp.asarray(sc.forces, jnp.float32),
             jnp.asarray(sc.obj, jnp.int32), jnp.asarray(sc.path, jnp.float32))
     one_final, (one_pos, one_vel) = jax.jit(lambda *a: rollout_flat(CFG, *a))(*args)
-    blocked = dataclasses.replace(CFG, block_size=3)  # 7 worlds: 3 blocks of 3, one padded
+    blocked = dataclasses.replace(CFG, block_size=4)  # 6 worlds: 2 blocks of 4, one padded
     final, (pos, vel) = jax.jit(lambda *a: rollout_flat(blocked, *a))(*args)
-    assert pos.shape == one_pos.shape == (12, 7, 4, 2)
+    assert pos.shape == one_pos.shape == (40, 6, 4, 2)
     np.testing.assert_allclose(np.asarray(pos), np.asarray(one_pos), atol=1e-6)
     np.testing.assert_allclose(np.asarray(vel), np.asarray(one_vel), atol=1e-5)
-    assert final.pair_impulse.shape == (7, 6, 2) and final.wall_impulse.shape == (7, 4, 4, 2)
+    assert final.pair_impulse.shape == (6, 6, 2) and final.wall_impulse.shape == (6, 4, 4, 2)
     stepped = s
-    for t in range(12):
-        stepped = physim.step(CFG, stepped, sc.masses, sc.forces, sc.obj, sc.path[:, t])
+    for t in range(SC.path.shape[1]):
+        stepped = STEP(stepped, sc.masses, sc.forces, sc.obj, sc.path[:, t])
     touching = float(jnp.abs(stepped.pair_impulse).sum() + jnp.abs(stepped.wall_impulse).sum())
     assert touching > 0  # the scenes end with contacts, so the impulses are compared
     for got in (final, one_final):
@@ -79,15 +93,23 @@ def test_blocked_rollout_equals_one_block_with_the_same_final_impulses():
 
 
 def test_broadcasting_hypotheses_against_one_state():
-    """The inference workload: one observed state, many hypothetical masses and forces."""
-    masses = SC.masses[:, None].repeat(3, 1)  # [6, 3, 4]
-    traj = physim.rollout(CFG, _state(0), masses, SC.forces[0], 1, SC.path[0])
-    assert traj.pos.shape == (12, 6, 3, 4, 2)
+    """The inference workload: one observed state, many hypothetical masses and forces; each
+    hypothesis' row is that world's own rollout. (The shapes of the README's example, whose
+    compiled program this test shares.)"""
+    masses, forces = SC.masses[:2], SC.forces[:2]  # [2, 4], [2, 4, 4]
+    traj = physim.rollout(CFG, _state(0), masses, forces, 1, SC.path[0])
+    assert traj.pos.shape == (40, 2, 4, 2)
+    for h in range(2):
+        one = physim.rollout(CFG, _state(0), masses[h], forces[h], 1, SC.path[0])
+        np.testing.assert_allclose(np.asarray(traj.pos[:, h]), np.asarray(one.pos), atol=1e-6)
+    assert not np.allclose(np.asarray(traj.pos[:, 0]), np.asarray(traj.pos[:, 1]))
 
 
 def test_works_inside_jit_and_grad_free_scan():
-    f = jax.jit(lambda s: physim.step(CFG, s, SC.masses, SC.forces, SC.obj, SC.path[:, 0]))
-    assert f(_state()).pos.shape == (6, 4, 2)
+    got = STEP(_state(), SC.masses, SC.forces, SC.obj, SC.path[:, 0])
+    assert got.pos.shape == (6, 4, 2)
+    want = physim.rollout(CFG, _state(), SC.masses, SC.forces, SC.obj, SC.path).pos[0]
+    np.testing.assert_allclose(np.asarray(got.pos), np.asarray(want), atol=1e-6)
 
 
 @pytest.mark.parametrize("bad, match", [

@@ -69,8 +69,10 @@ def test_collision_conserves_momentum(m1, m2, offset, speed, v2):
     pos = np.array([[2.2, 2.0], [2.9, 2.0 + offset], [0.6, 0.6], [5.4, 0.6]], np.float32)
     vel = np.array([[speed, 0.0], [v2, 0.0], [0, 0], [0, 0]], np.float32)
     masses = np.array([m1, m2, 1.0, 1.0], np.float32)
+    # 30 frames, the damping test's compiled shape; the first 22 are checked (no wall yet)
     traj = physim.rollout(CFG, physim.PuckState(pos=pos, vel=vel), masses, np.zeros((4, 4)),
-                          0, np.zeros((22, 2)))
+                          0, np.zeros((30, 2)))
+    traj = traj.replace(pos=traj.pos[:22], vel=traj.vel[:22])
     v = np.asarray(traj.vel, np.float64)
     p = (masses[None, :2, None] * v[:, :2]).sum(1)  # [T, 2]
     damp = (1.0 - np.float32(CFG.dt) * np.float32(CFG.linear_damping)) ** np.arange(1, 23)
