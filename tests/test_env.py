@@ -240,9 +240,10 @@ def test_target_index_is_an_argument_one_program_for_both_tasks():
     """``with_target_index(i)`` with a traced ``i``: the mass env then steps as the force env
     does for i = 1 (reward, mismatched bits, belief summary order, stopping threshold), and
     the program it lowers to is the same text for a mass and a force env (so JAX's
-    persistent cache compiles it once for both tasks). 2 x 4 hypotheses: the two tasks'
-    thresholds and belief layouts differ."""
-    space = small_space(2, 4, seed=0)
+    persistent cache compiles it once for both tasks). 2 x 8 hypotheses: the two tasks'
+    thresholds and belief layouts differ, and the eager steps run the physics program of the
+    module's 4 x 4 space (H = 16 either way)."""
+    space = small_space(2, 8, seed=0)
     conds = make_condition_set(TEST.pos[:2], TEST.vel[:2], [0, 1], [1, 3], space)
     envs = {t: PhysimEnv(t, space=space, conditions=conds, condition=0,
                          observation="frames+belief") for t in O.TARGETS}
