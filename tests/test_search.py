@@ -1,9 +1,8 @@
 """Proposal and search (agents/search.py), on a 4 x 4 space with 10-frame actions.
 
 The scorer is checked against the EIG planner's (agents/planner.py), which the planner's
-tests check against the observer's own rewards: over the whole space they are the same
-gain, and over the M most probable hypotheses the search's gain is the planner's on a
-belief that holds only those M.
+tests check against the observer's own rewards: over the M most probable hypotheses the
+search's gain is the planner's on a belief that holds only those M.
 """
 
 from __future__ import annotations
@@ -47,51 +46,36 @@ def _planner(cfg, cfg_world, cfg_obs):
 
 
 # one program each for all the tests (the target is traced)
-WHOLE = S.SearchConfig(proposals=4, hypotheses=16, top_k=1)
 PLANNER = P.PlannerConfig(top_k=1, n_candidates=16)
+SUBSET = S.SearchConfig(proposals=4, hypotheses=5, top_k=1)
 
 
 @pytest.mark.parametrize("target", ["mass", "force"])
-def test_whole_space_is_the_planners_gain(env, target):
-    """With M = H the search scores each action as the planner does with the same truth
-    (the same tie-breaking key), on either target (a traced flag, one program)."""
-    space = O.space_arrays(env.space)
-    assert space.size == WHOLE.hypotheses
-    belief = O.belief_from_log_posterior(np.random.default_rng(1).normal(0.0, 2.0, space.size),
-                                         space)
-    key = jax.random.PRNGKey(3)
-    force = jnp.asarray(target == "force")
-    mine = _subset(WHOLE, env._cfg_world, env._cfg_obs)(space, force, belief, env.start_world(0),
-                                                       jnp.asarray(ACTIONS), key)
-    theirs = _planner(PLANNER, env._cfg_world, env._cfg_obs)(space, force, belief,
-                                                             env.start_world(0),
-                                                             jnp.asarray(ACTIONS), key)
-    np.testing.assert_allclose(np.asarray(mine["weights"]), np.asarray(theirs["weights"]),
-                               rtol=1e-6)
-    np.testing.assert_allclose(np.asarray(mine["gain"]), np.asarray(theirs["gain"]), atol=2e-5)
-    assert np.ptp(np.asarray(mine["gain"])) > 1e-3  # the actions differ: a real comparison
-
-
-def test_subset_is_the_most_probable_and_scored_alone(env):
+def test_subset_is_the_most_probable_and_scored_alone(env, target):
     """With M < H the sub-space is the M most probable hypotheses, and the gain is the
     planner's on a belief that holds only them (the others at a log weight of -1e9, which
-    the observer's pruning never simulates)."""
+    the observer's pruning never simulates), with the same truth (the same tie-breaking key),
+    on either target (a traced flag, one program). M = H is the case of no hypothesis left
+    out (subset_gains has no branch for it), so this is also the whole space's check."""
     space = O.space_arrays(env.space)
     lp = np.random.default_rng(2).normal(0.0, 1.0, space.size)
-    m = 5
+    m = SUBSET.hypotheses
     top = np.argsort(-lp)[:m]
     key = jax.random.PRNGKey(0)
-    mine = _subset(S.SearchConfig(proposals=4, hypotheses=m, top_k=1), env._cfg_world,
-                   env._cfg_obs)(space, jnp.asarray(False), O.belief_from_log_posterior(lp, space),
-                                 env.start_world(1), jnp.asarray(ACTIONS), key)
+    force = jnp.asarray(target == "force")
+    mine = _subset(SUBSET, env._cfg_world, env._cfg_obs)(
+        space, force, O.belief_from_log_posterior(lp, space), env.start_world(1),
+        jnp.asarray(ACTIONS), key)
     assert np.asarray(mine["hypotheses"]).tolist() == top.tolist()
     only = np.full(space.size, -1e9)
     only[top] = lp[top]
     theirs = _planner(PLANNER, env._cfg_world, env._cfg_obs)(
-        space, jnp.asarray(False), O.belief_from_log_posterior(only, space), env.start_world(1),
+        space, force, O.belief_from_log_posterior(only, space), env.start_world(1),
         jnp.asarray(ACTIONS), key)
+    np.testing.assert_allclose(np.asarray(mine["weights"]), np.asarray(theirs["weights"]),
+                               rtol=1e-6)
     np.testing.assert_allclose(np.asarray(mine["gain"]), np.asarray(theirs["gain"]), atol=2e-5)
-    assert np.ptp(np.asarray(mine["gain"])) > 1e-3
+    assert np.ptp(np.asarray(mine["gain"])) > 1e-3  # the actions differ: a real comparison
 
 
 def fixed_q(params, obs):
@@ -134,7 +118,7 @@ def test_subset_labels_are_the_search_scores_of_the_drawn_actions(env):
     from agents import replay as rb
     from agents import training
 
-    m = 5
+    m = SUBSET.hypotheses
     cfg = make_config("belief", task="mass", hypotheses="small:4x4", n_frames=N_FRAMES,
                       n_envs=2, label_actions=len(ACTIONS), label_hypotheses=m)
     space = O.space_arrays(env.space)
@@ -158,8 +142,7 @@ def test_subset_labels_are_the_search_scores_of_the_drawn_actions(env):
     np.testing.assert_array_equal(np.asarray(out.done), [0, 0] + [1] * (2 * n))
     np.testing.assert_array_equal(np.asarray(out.obs[2:2 + n]), np.repeat(obs[:1], n, 0))
     # the scorer's program of test_subset_is_the_most_probable_and_scored_alone (M = 5)
-    score = _subset(S.SearchConfig(proposals=4, hypotheses=m, top_k=1), env._cfg_world,
-                    env._cfg_obs)
+    score = _subset(SUBSET, env._cfg_world, env._cfg_obs)
     for i, k in enumerate(jax.random.split(k_truth, 2)):
         acts = out.action[2 + i * n:2 + (i + 1) * n]
         want = score(space, jnp.asarray(False), eps[i].belief, eps[i].world, acts, k)["gain"]
