@@ -8,7 +8,6 @@ One jitted scorer is shared by the tests (same static settings and shapes: one c
 from __future__ import annotations
 
 import functools
-import math
 
 import jax
 import jax.numpy as jnp
@@ -92,28 +91,28 @@ def test_still_at_rest_without_forces_gains_nothing(env):
 
 
 def test_pair_gain_is_the_observers_reward_and_mean_matches(env):
-    """Under each truth the planner's entropy drop is the reward the observer pays; the mean
-    realised gain of the chosen action over truths drawn from the posterior matches the
-    predicted gain within sampling error."""
+    """Under each truth the planner's entropy drop is the reward the observer pays, and the
+    predicted gain of the chosen action is their mean under the posterior (K = H: every
+    hypothesis a truth, so the expectation is exact, no sampling). The observer runs one
+    truth at a time: one episode, the physics program of the other tests' eager steps on
+    this space (a batch of drawn truths was a program of its own)."""
     space = O.space_arrays(env.space)
-    n = 256
     for i, seed in ((0, 4), (3, 5)):
         belief, world = peaked_belief(space, seed), env.start_world(i)
         out = score(env, EXACT, space, belief, world, [0.0, 0.0], ALL)
         best = int(np.argmax(np.asarray(out["gain"])))
         predicted = float(out["gain"][best])
         pair = np.asarray(out["pair_gain"][best])  # [K = H], truths in out["truths"]
-        truths = np.asarray(out["truths"])
-        drawn = np.asarray(jax.random.categorical(jax.random.PRNGKey(seed),
-                                                  belief.log_posterior, shape=(n,)))
+        by_truth = dict(zip(np.asarray(out["truths"]).tolist(), pair.tolist()))
+        assert sorted(by_truth) == list(range(H))
         obj, path = decode_action(best, jnp.zeros(2), N_FRAMES)
-        _, _, info = O.observe_action(env._cfg_world, env._cfg_obs, space, belief, world,
-                                      space.masses[drawn], space.forces[drawn], obj, path)
-        realised = np.asarray(info["reward_mass"])  # [n]
-        by_truth = dict(zip(truths.tolist(), pair.tolist()))
-        np.testing.assert_allclose(realised, [by_truth[h] for h in drawn], atol=2e-5)
-        se = realised.std(ddof=1) / math.sqrt(n)
-        assert abs(realised.mean() - predicted) < 3.5 * se + 1e-4, (realised.mean(), predicted, se)
+        realised = np.array([float(O.observe_action(
+            env._cfg_world, env._cfg_obs, space, belief, world, space.masses[h],
+            space.forces[h], obj, path)[2]["reward_mass"]) for h in range(H)])
+        np.testing.assert_allclose(realised, [by_truth[h] for h in range(H)], atol=2e-5)
+        p = np.exp(np.asarray(belief.log_posterior, np.float64))
+        assert abs(p @ realised - predicted) < 1e-4, (p @ realised, predicted)
+        assert np.ptp(realised) > 1e-3  # the truths disagree: the mean is not trivial
 
 
 def test_top_k_weights_and_truths(env):
