@@ -90,6 +90,10 @@ class TrainConfig:
     # its M most probable hypotheses, the most probable as the truth, so a label costs
     # M + 1 worlds instead of the alive hypotheses (the search plays with that score)
     label_hypotheses: int = 0
+    # N > 0: the first N of each state's label_actions are the network's own N best actions
+    # by Q (the acting network's), the rest drawn uniformly: the search's proposals, so the
+    # labels correct the scores where the greedy argmax looks (search distillation)
+    label_top: int = 0
     # training start states: 0 = the spec's 60 training conditions; N > 0 = N conditions
     # drawn with the reference recipe from another generator
     # (physim.conditions.draw_conditions), so that a learner cannot fit its first decisions
@@ -146,6 +150,11 @@ class TrainConfig:
         if self.label_hypotheses and not self.label_actions:
             raise ValueError("label_hypotheses scores labelled actions: it needs "
                              "label_actions > 0")
+        v = self.label_top
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not (
+                0 <= v <= self.label_actions):
+            raise ValueError("label_top must be an int in [0, label_actions = "
+                             f"{self.label_actions}], got {self.label_top!r}")
         for name in ("replay_capacity", "train_conditions", "label_hypotheses"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:

@@ -141,14 +141,20 @@ def _select(mask, new, old):
 
 
 def _with_labelled(cfg, env, state: State, trans: rb.Transitions, key, key_truth,
-                   layout: Layout) -> rb.Transitions:
+                   layout: Layout, q=None) -> rb.Transitions:
     """The step's E transitions followed by E x M labelled ones (M = ``cfg.label_actions``):
-    per episode M actions drawn uniformly from its state before the step, each with its
+    per episode M actions drawn uniformly from its state before the step (with
+    ``cfg.label_top`` = N > 0, the first N of them are the episode's N largest Q, from
+    ``q`` float32 [E, A]), each with its
     expected reward (:meth:`physim.env.PhysimEnv.expected_reward`), or with
     ``cfg.label_hypotheses`` its search score (:func:`_subset_labels`); done = 1 (not taken:
     no next state; gamma is 0). Returns Transitions [E * (1 + M)]."""
     e, m = cfg.n_envs, cfg.label_actions
     extra = exploration.random_actions(key, (e * m,))                     # [E * M]
+    if cfg.label_top:
+        top = jax.lax.top_k(q, cfg.label_top)[1].astype(extra.dtype)      # [E, N]
+        extra = jnp.concatenate([top, extra.reshape(e, m)[:, cfg.label_top:]],
+                                axis=1).reshape(e * m)
     if cfg.label_hypotheses:
         gains = _subset_labels(cfg, env, state, extra.reshape(e, m), key_truth,
                                layout).reshape(e * m)
@@ -195,7 +201,8 @@ def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
     state = carry.env
     obs = state.obs                                                  # [E, D]
     eps = exploration.epsilon(cfg, carry.n_completed)
-    action = exploration.epsilon_greedy(k_act, dqn.q_values(carry.ts, obs), eps)  # [E]
+    q = dqn.q_values(carry.ts, obs)                                  # [E, A]
+    action = exploration.epsilon_greedy(k_act, q, eps)               # [E]
     if cfg.reward_target == "expected":
         step = functools.partial(env.step_expected, n_truths=cfg.expected_truths)
         nxt, learn_reward, _ = layout.map_envs(step)(state, action,
@@ -211,7 +218,7 @@ def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
                            done=nxt.done)
     if cfg.label_actions:  # more keys only with the option: runs without it stay bit for bit
         key, k_lab, k_lab_truth = jax.random.split(key, 3)
-        trans = _with_labelled(cfg, env, state, trans, k_lab, k_lab_truth, layout)
+        trans = _with_labelled(cfg, env, state, trans, k_lab, k_lab_truth, layout, q)
     ts, buf, loss, updated = _learn(cfg, carry.ts, carry.replay, trans, k_learn, layout,
                                     online_boot)
     loss_sum = carry.loss_sum + jnp.where(updated, loss, 0.0)
