@@ -111,16 +111,19 @@ def test_policy_plays_the_best_proposal_and_skips_finished_games(env):
 
 
 def test_subset_labels_are_the_search_scores_of_the_drawn_actions(env):
-    """label_hypotheses (agents/training.py): each episode's labelled actions, drawn
-    uniformly, enter the step's transitions after its E own ones with their search score
-    over the M most probable hypotheses of that episode's belief (done = 1, the state's own
-    observation), all of a state's actions in one simulation."""
+    """label_hypotheses (agents/training.py): each episode's labelled actions, its
+    label_top = 2 largest Q then uniform draws, enter the step's transitions after its E own
+    ones with their search score over the M most probable hypotheses of that episode's
+    belief (done = 1, the state's own observation), all of a state's actions in one
+    simulation."""
+    from agents import exploration
     from agents import replay as rb
     from agents import training
 
     m = SUBSET.hypotheses
     cfg = make_config("belief", task="mass", hypotheses="small:4x4", n_frames=N_FRAMES,
-                      n_envs=2, label_actions=len(ACTIONS), label_hypotheses=m)
+                      n_envs=2, label_actions=len(ACTIONS), label_hypotheses=m,
+                      label_top=2)
     space = O.space_arrays(env.space)
     rng = np.random.default_rng(4)
     eps = [EpisodeState(  # non-uniform beliefs; only belief, world and cursor are read
@@ -134,10 +137,15 @@ def test_subset_labels_are_the_search_scores_of_the_drawn_actions(env):
     own = rb.Transitions(obs=obs, action=jnp.asarray([7, 9]), reward=jnp.asarray([0.1, 0.2]),
                          next_obs=obs, done=jnp.zeros(2))
     k_act, k_truth = jax.random.PRNGKey(8), jax.random.PRNGKey(9)
-    out = jax.jit(lambda st, tr: training._with_labelled(cfg, env, st, tr, k_act, k_truth,
-                                                         training.Layout()))(state, own)
+    q = jnp.asarray(rng.normal(size=(2, N_ACTIONS)), jnp.float32)
+    out = jax.jit(lambda st, tr, q: training._with_labelled(cfg, env, st, tr, k_act, k_truth,
+                                                            training.Layout(), q))(state, own, q)
     n = len(ACTIONS)
     assert out.action.shape == (2 + 2 * n,)
+    lab = np.asarray(out.action[2:]).reshape(2, n)
+    np.testing.assert_array_equal(lab[:, :2], np.argsort(-np.asarray(q), axis=1)[:, :2])
+    drawn = np.asarray(exploration.random_actions(k_act, (2 * n,))).reshape(2, n)
+    np.testing.assert_array_equal(lab[:, 2:], drawn[:, 2:])
     np.testing.assert_array_equal(np.asarray(out.action[:2]), [7, 9])
     np.testing.assert_array_equal(np.asarray(out.done), [0, 0] + [1] * (2 * n))
     np.testing.assert_array_equal(np.asarray(out.obs[2:2 + n]), np.repeat(obs[:1], n, 0))
@@ -153,6 +161,9 @@ def test_subset_labels_are_the_search_scores_of_the_drawn_actions(env):
         make_config("belief", label_hypotheses=8)  # without labelled actions
     with pytest.raises(ValueError, match="label_hypotheses"):
         make_config("belief", label_actions=2, label_hypotheses=-1)
+    for bad in (3, -1, True):
+        with pytest.raises(ValueError, match="label_top"):
+            make_config("belief", label_actions=2, label_top=bad)
 
 
 def test_bad_settings(env):
