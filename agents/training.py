@@ -170,6 +170,27 @@ def _with_labelled(cfg, env, state: State, trans: rb.Transitions, key, key_truth
     return jax.tree.map(lambda a, b: jnp.concatenate([a, b]), trans, labelled)
 
 
+def labelled_groups(cfg, buf: rb.ReplayBuffer):
+    """The states whose labelled actions a run's replay holds, in insertion order (oldest
+    first), as numpy arrays: obs float32 [S, D], actions int32 [S, M], labels float32 [S, M]
+    (M = ``cfg.label_actions``; with ``label_top`` = N the first N of each row are the network's
+    N best actions when the state was visited, the rest uniform draws). Each environment step
+    added E taken transitions then E x M labelled ones (:func:`_with_labelled`), so the whole
+    steps still in the buffer are read back from its insertion pointer."""
+    if not cfg.label_actions:
+        raise ValueError("the run has no labelled actions (label_actions = 0)")
+    e, m = cfg.n_envs, cfg.label_actions
+    per = e * (1 + m)
+    size, cap = int(buf.size), buf.capacity
+    n_steps = size // per
+    first = (int(buf.insert) - n_steps * per) % cap if size == cap else 0
+    rows = (first + np.arange(n_steps)[:, None, None] * per + e
+            + np.arange(e)[None, :, None] * m + np.arange(m)[None, None, :]) % cap
+    rows = rows.reshape(n_steps * e, m)
+    data = jax.tree.map(np.asarray, buf.data)
+    return data.obs[rows[:, 0]], data.action[rows], data.reward[rows]
+
+
 def _subset_labels(cfg, env, state: State, actions, key, layout: Layout):
     """Search scores of each episode's labelled actions (actions int32 [E, M]; returns
     float32 [E, M], bits): :func:`agents.search.subset_gains` over the episode's

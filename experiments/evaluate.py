@@ -67,6 +67,13 @@ def load_policy(run_dir: Path):
 def load_train_state(run_dir: Path):
     """(TrainConfig, the Q-network's train state) of the run in ``run_dir`` (its latest
     checkpoint)."""
+    cfg, carry = load_carry(run_dir)
+    return cfg, carry.ts
+
+
+def load_carry(run_dir: Path):
+    """(TrainConfig, the whole training carry: network, replay, episodes) of the run in
+    ``run_dir`` (its latest checkpoint)."""
     cfg = TrainConfig.from_json((run_dir / "config.json").read_text())
     if runs.latest_step(run_dir) is None:  # before the environment is built (seconds)
         raise FileNotFoundError(f"{run_dir}/checkpoint holds no checkpoint")
@@ -77,7 +84,7 @@ def load_train_state(run_dir: Path):
     mngr.close()
     if carry is None:
         raise FileNotFoundError(f"{run_dir}/checkpoint holds no checkpoint")
-    return cfg, carry.ts
+    return cfg, carry
 
 
 def evaluate(cfg: TrainConfig, policy, split: str, seed: int) -> list[dict]:

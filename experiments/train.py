@@ -275,6 +275,26 @@ def parse_args(argv=None):
     return ap, args
 
 
+def parse_sets(ap, items) -> dict:
+    """``--set FIELD=VALUE`` items -> {field: value} of TrainConfig fields, each value of its
+    field's type (a usage error through ``ap`` otherwise; task, model and preset have their
+    own flags)."""
+    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or name not in fields or name in ("task", "model", "preset"):
+            ap.error(f"--set {item!r}: expected FIELD=VALUE with FIELD a TrainConfig field")
+        kind = type(getattr(TrainConfig(), name))
+        if kind is bool and value.lower() not in _BOOLS:
+            ap.error(f"--set {item!r}: {value!r} is not a bool (one of {sorted(set(_BOOLS))})")
+        try:
+            out[name] = _BOOLS[value.lower()] if kind is bool else kind(value)
+        except ValueError:
+            ap.error(f"--set {item!r}: {value!r} is not a {kind.__name__}")
+    return out
+
+
 def config_from_args(ap, args) -> tuple[TrainConfig, list[Path]]:
     seed = 0 if args.seed is None else args.seed
     dirs = run_dirs(args.out, seed, args.seeds)
@@ -302,18 +322,7 @@ def config_from_args(ap, args) -> tuple[TrainConfig, list[Path]]:
                         ("n_frames", args.frames), ("chunk_episodes", args.chunk_episodes)):
         if value is not None:
             overrides[name] = value
-    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
-    for item in args.set:
-        name, sep, value = item.partition("=")
-        if not sep or name not in fields or name in ("task", "model", "preset"):
-            ap.error(f"--set {item!r}: expected FIELD=VALUE with FIELD a TrainConfig field")
-        kind = type(getattr(TrainConfig(), name))
-        if kind is bool and value.lower() not in _BOOLS:
-            ap.error(f"--set {item!r}: {value!r} is not a bool (one of {sorted(set(_BOOLS))})")
-        try:
-            overrides[name] = _BOOLS[value.lower()] if kind is bool else kind(value)
-        except ValueError:
-            ap.error(f"--set {item!r}: {value!r} is not a {kind.__name__}")
+    overrides.update(parse_sets(ap, args.set))
     if "n_envs" in overrides and not make_config(args.preset).replay:
         overrides["batch_size"] = overrides["n_envs"]
     try:
