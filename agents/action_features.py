@@ -136,14 +136,9 @@ def action_features(belief, n_frames: int = 40, proximity: bool = False,
         raise ValueError("the sensitivity block comes after the proximity block: "
                          "sensitivity=True needs proximity=True")
     onehot, offsets, first_off = (jnp.asarray(t) for t in tables(n_frames))
-    tail = belief[..., -TAIL:]
     batch = belief.shape[:-1]
     scale = jnp.asarray(_SCALE)
-    cursor = (tail[..., 1:3] + 1.0) * scale                              # [..., 2] m
-    world = tail[..., 3:3 + N_PUCKS * 4].reshape(batch + (N_PUCKS, 4))
-    pos = (world[..., :2] + 1.0) * scale                                 # [..., 4, 2] m
-    unknown = tail[..., 3 + N_PUCKS * 7:]                               # [..., 4 + 6]
-    h_mass, h_pair = unknown[..., :N_PUCKS], unknown[..., N_PUCKS:]
+    cursor, pos, vel, h_mass, h_pair = read_state(belief)
     # per puck k: its pair entropies with each puck j, [..., 4, 4] (0 on the diagonal)
     pair_idx = jnp.asarray(np.maximum(PAIR_OF, 0))
     h_kj = jnp.where(jnp.asarray(PAIR_OF >= 0), h_pair[..., pair_idx], 0.0)
@@ -169,7 +164,6 @@ def action_features(belief, n_frames: int = 40, proximity: bool = False,
              end / scale - 1.0, pull(start), pull(end), dists(end) / 3.0,
              dists(p_k) / 3.0 * has, jnp.einsum("ak,...kf->...af", grabbed, unknown_k)]
     if proximity:
-        vel = world[..., 2:] * 5.0                                       # [..., 4, 2] m/s
         prog = jnp.asarray([0.0, 0.25, 0.5, 0.75, 1.0], jnp.float32)     # [P]
         # the grabbed puck along the cursor path: its start, then the path points [..., A, P, 2]
         path = clip_cursor(cursor[..., None, None, :] + offsets)
@@ -196,6 +190,21 @@ def action_features(belief, n_frames: int = 40, proximity: bool = False,
     return out
 
 
+def read_state(belief):
+    """The belief observation's last :data:`TAIL` entries, back in the world's units:
+    belief [..., D_b] -> cursor [..., 2] (m), the pucks' positions and velocities
+    [..., 4, 2] (m, m/s), the entropy left per puck's mass [..., 4] and per pair's force
+    [..., 6] (FORCE_PAIRS order; bits / log2(3))."""
+    tail = belief[..., -TAIL:]
+    scale = jnp.asarray(_SCALE)
+    cursor = (tail[..., 1:3] + 1.0) * scale
+    world = tail[..., 3:3 + N_PUCKS * 4].reshape(belief.shape[:-1] + (N_PUCKS, 4))
+    pos = (world[..., :2] + 1.0) * scale
+    vel = world[..., 2:] * 5.0
+    unknown = tail[..., 3 + N_PUCKS * 7:]
+    return cursor, pos, vel, unknown[..., :N_PUCKS], unknown[..., N_PUCKS:]
+
+
 def _sense_offsets(n_frames: int):
     """The path offsets at frames T/8, 2T/8, .., T [A, 8, 2] (numpy, computed once)."""
     key = ("sense", n_frames)
@@ -210,6 +219,24 @@ def _sense_offsets(n_frames: int):
 def _pair_sensitivity(cursor, pos, vel, n_frames, actions=None):
     """S_q of the module docstring: cursor [..., 2], pos / vel [..., 4, 2] (m, m/s) ->
     float32 [..., 645, 6], or [..., 1, 6] for ``actions`` int [...]."""
+    e = jnp.mean(rollout(cursor, pos, vel, n_frames, actions)["e"], axis=-3)   # [..., A, 4, 4]
+    i_idx = np.array([i for i, _ in FORCE_PAIRS])
+    j_idx = np.array([j for _, j in FORCE_PAIRS])
+    return e[..., i_idx, j_idx] + e[..., j_idx, i_idx]
+
+
+def rollout(cursor, pos, vel, n_frames: int = 40, actions=None) -> dict:
+    """The sensitivity block's picture of an action, at frames T/8, 2T/8, .., T (P = 8): the
+    grabbed puck on the cursor path with the path's velocity, the others coasting on their
+    velocity (clipped to the arena). cursor [..., 2], pos / vel [..., 4, 2] (m, m/s) -> a
+    dict of float32 arrays (A = 645, or 1 for ``actions`` int [...]):
+
+    * ``grabbed`` [(...,) A, 4]: which puck the action grabs (one-hot, zeros for none);
+    * ``path`` [..., A, P, 2]: the cursor (m);
+    * ``speed`` [..., A, P, 4] (m/s); ``d`` [..., A, P, 4, 4]: the distance between pucks (m);
+    * ``e`` [..., A, P, 4, 4]: ``e_ij`` of the module docstring, what the observer would see
+      of the force of i on j at each point.
+    """
     off = jnp.asarray(_sense_offsets(n_frames))                          # [A, P, 2]
     obj = np.arange(N_ACTIONS) % N_OBJECTS
     grabbed = jnp.asarray(np.eye(N_OBJECTS, dtype=np.float32)[obj][:, 1:])   # [A, 4]
@@ -231,7 +258,4 @@ def _pair_sensitivity(cursor, pos, vel, n_frames, actions=None):
     dv = _SENSE_ACC / jnp.square(jnp.maximum(d, _CONTACT)) * _SENSE_TAU  # [..., A, P, 4, 4]
     turn = jnp.minimum(dv / jnp.maximum(speed[..., None, :], _SENSE_MIN_SPEED), jnp.pi)
     e = jnp.square(turn) / _ANGLE_SCALE + jnp.square(dv) / _SPEED_SCALE  # [i, j]: on j from i
-    e = jnp.mean(e, axis=-3)                                             # [..., A, 4, 4]
-    i_idx = np.array([i for i, _ in FORCE_PAIRS])
-    j_idx = np.array([j for _, j in FORCE_PAIRS])
-    return e[..., i_idx, j_idx] + e[..., j_idx, i_idx]
+    return dict(grabbed=grabbed, path=path, speed=speed, d=d, e=e)

@@ -67,11 +67,11 @@ class TrainConfig:
     belief_layers: int = 2
     belief_frames: bool = False
     belief_head: str = "actions"  # agents.networks.BELIEF_HEADS
-    # the per-action advantage table A_joint (False: the "actions"/"near" head scores an
-    # action by its features alone; agents.networks.BeliefQNetwork)
+    # the per-action advantage table A_joint (False: the "actions" / "near" / "sense" /
+    # "factors" head scores an action by its features alone; agents.networks.BeliefQNetwork)
     belief_table: bool = True
-    # width of the per-action scorer of the "actions" / "near" / "sense" heads (the MLP on
-    # W h + U phi(s, a))
+    # width of the per-action scorer of the "actions" / "near" / "sense" / "factors" heads
+    # (the MLP on W h + U phi(s, a), and the "factors" head's per-factor MLPs)
     belief_action_hidden: int = 64
     # what the learner regresses on: "realized" (the environment's reward) or "expected"
     # (the taken action's expected reward under the belief before it, from K =
@@ -134,9 +134,10 @@ class TrainConfig:
         if self.belief_head not in BELIEF_HEADS:
             raise ValueError(f"unknown belief_head {self.belief_head!r}: expected one of "
                              f"{BELIEF_HEADS}")
-        if not self.belief_table and self.belief_head not in ("actions", "near", "sense"):
-            raise ValueError("belief_table=False needs belief_head 'actions', 'near' or "
-                             "'sense', got "
+        if not self.belief_table and self.belief_head not in ("actions", "near", "sense",
+                                                              "factors"):
+            raise ValueError("belief_table=False needs belief_head 'actions', 'near', "
+                             "'sense' or 'factors', got "
                              f"{self.belief_head!r}")
         if self.reward_target not in REWARD_TARGETS:
             raise ValueError(f"unknown reward_target {self.reward_target!r}: expected one of "

@@ -29,6 +29,7 @@ import flax.linen as nn
 import jax.numpy as jnp
 
 from agents.action_features import action_features
+from agents.factor_features import factor_features
 from physim.actions import N_ACTIONS
 from physim.hypotheses import N_PUCKS
 
@@ -93,8 +94,8 @@ class RQNetwork(nn.Module):
         return jnp.reshape(q, batch + (self.n_actions,))
 
 
-BELIEF_HEADS = ("plain", "factored", "actions", "near", "sense")
-_FEATURE_HEADS = ("actions", "near", "sense")
+BELIEF_HEADS = ("plain", "factored", "actions", "near", "sense", "factors")
+_FEATURE_HEADS = ("actions", "near", "sense", "factors")
 
 
 class BeliefQNetwork(nn.Module):
@@ -120,9 +121,13 @@ class BeliefQNetwork(nn.Module):
     * ``"sense"``: the ``"near"`` features and the sensitivity block (``sensitivity=True``:
       how much each pair's force would turn or speed up its pucks, slow ones most, as the
       observer's likelihood weighs it).
+    * ``"factors"``: the ``"near"`` head plus, per kind of factor, a sum over its members
+      of one MLP shared by them (:class:`FactorScorer`): over the 4 pucks on their
+      features and over the 6 pairs on theirs (:mod:`agents.factor_features`). What it
+      learns of one pair holds for the other five.
 
-    With ``table=False`` the per-action table A_joint is left out (the ``"actions"`` and
-    ``"near"`` or ``"sense"`` heads only): Q = V(h) + MLP(W h + U phi(a)), so an action's score comes from
+    With ``table=False`` the per-action table A_joint is left out (the ``"actions"``,
+    ``"near"``, ``"sense"`` and ``"factors"`` heads only): Q = V(h) + MLP(W h + U phi(a)), so an action's score comes from
     its features alone. A_joint has a row of weights per action, trained only on the few
     transitions that took that action (about 8 per action in an 800-episode run), and the
     greedy argmax over 645 such rows picks the ones whose noise came out high.
@@ -172,21 +177,46 @@ class BeliefQNetwork(nn.Module):
         q = value + adv
         if self.head in _FEATURE_HEADS:
             n_frames = self.frames_size // 16
-            near, sense = self.head in ("near", "sense"), self.head == "sense"
+            near = self.head in ("near", "sense", "factors")
+            sense = self.head == "sense"
             h = nn.Dense(self.action_hidden)(x)[..., None, :]           # [..., 1, U]
             feat_layer = nn.Dense(self.action_hidden, use_bias=False)
             out1 = nn.Dense(self.action_hidden)
             out2 = nn.Dense(1)
+            if self.head == "factors":
+                scorers = [FactorScorer(self.action_hidden, name=f"{n}_scorer")
+                           for n in ("puck", "pair")]
             if action is not None:  # one action per row: its features only
                 phi = action_features(belief, n_frames, near, sense, action)  # [..., 1, F]
                 z = nn.relu(h + feat_layer(phi))
                 q_a = out2(nn.relu(out1(z)))[..., 0, 0]
+                if self.head == "factors":
+                    for f, score in zip(factor_features(belief, n_frames, action), scorers):
+                        q_a = q_a + score(x, f)[..., 0]
                 return jnp.take_along_axis(q, jnp.asarray(action)[..., None], -1)[..., 0] + q_a
             z = nn.relu(h + feat_layer(action_features(belief, n_frames, near, sense)))  # [..., A, U]
             q = q + out2(nn.relu(out1(z)))[..., 0]
+            if self.head == "factors":
+                for f, score in zip(factor_features(belief, n_frames), scorers):
+                    q = q + score(x, f)
         if action is not None:
             return jnp.take_along_axis(q, jnp.asarray(action)[..., None], -1)[..., 0]
         return q
+
+
+class FactorScorer(nn.Module):
+    """The ``"factors"`` head's share of one kind of factor (pucks or pairs): state embedding
+    x [..., W] and per-factor features f [..., A, N, F] -> the sum over the N factors of
+    one MLP, shared by all of them, on (W x, U f) [..., A]."""
+
+    hidden: int = 64
+
+    @nn.compact
+    def __call__(self, x, f):
+        h = nn.Dense(self.hidden)(x)[..., None, None, :]                # [..., 1, 1, U]
+        z = nn.relu(h + nn.Dense(self.hidden, use_bias=False)(f))       # [..., A, N, U]
+        z = nn.relu(nn.Dense(self.hidden)(z))
+        return jnp.sum(nn.Dense(1)(z)[..., 0], -1)                      # [..., A]
 
 
 def program_model(model: str) -> str:

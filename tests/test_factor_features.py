@@ -1,0 +1,107 @@
+"""The per-puck and per-pair features of the belief network's "factors" head, recomputed by
+loops over pucks and pairs, and the head's sums over factors."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from agents.action_features import action_features
+from agents.config import make_config, make_env
+from agents.factor_features import N_PAIR_FEATURES, N_PUCK_FEATURES, factor_features
+from agents.networks import FactorScorer, make_network
+from physim.actions import action_path, eased_kind, encode_action
+from physim.hypotheses import FORCE_PAIRS
+
+
+def _state():
+    cfg = make_config("belief", task="force", hypotheses="small:4x4", n_frames=10, n_envs=2,
+                      batch_size=8, belief_width=32, chunk_episodes=2)
+    env = make_env(cfg)
+    state = env.step(env.step(env.reset_to(1), 222), 48)
+    return env, state, state.obs[env.frames_size:]
+
+
+def test_factor_features_follow_the_docstring():
+    """For a grab and for no grab: the 8 points of the grabbed puck on the cursor path and the
+    others coasting, then per puck and per pair the features in the docstring's order; they
+    reuse the sensitivity block's S_q."""
+    env, state, b = _state()
+    pucks, pairs = (np.asarray(x) for x in factor_features(b, 10))
+    assert pucks.shape == (645, 4, N_PUCK_FEATURES) and pairs.shape == (645, 6, N_PAIR_FEATURES)
+    pos = np.asarray(state.info["world"].pos, np.float64)
+    vel = np.asarray(state.info["world"].vel, np.float64)
+    cursor = np.asarray(state.info["cursor"], np.float64)
+    h_mass, h_pair = np.asarray(b[-10:-6], np.float64), np.asarray(b[-6:], np.float64)
+    sense = np.asarray(action_features(b, 10, True, True))[:, -13:-7]   # log1p(S_q) / 4
+    p = np.arange(1, 9) / 8
+    dt = (10 / 60.0) / 8
+    for a in (encode_action(eased_kind("quad-out", 2), 3), encode_action(eased_kind("linear", 1), 0)):
+        k = a % 5 - 1
+        x = np.clip(pos[None] + vel[None] * (p * 10 / 60.0)[:, None, None], 0.25, [5.75, 3.75])
+        v = np.repeat(vel[None], 8, 0)
+        path = np.asarray(action_path(a, cursor, p), np.float64)
+        if k >= 0:
+            x[:, k] = path
+            v[:, k] = np.diff(np.concatenate([cursor[None], path]), axis=0) / dt
+        speed = np.linalg.norm(v, axis=-1)                                  # [8, 4]
+        d = np.linalg.norm(x[:, :, None] - x[:, None], axis=-1)             # [8, 4, 4]
+        close = np.sqrt(np.mean((0.5 / np.maximum(d, 0.5)) ** 2, axis=0))
+        s_q = np.expm1(sense[a] * 4)
+        for q, (i, j) in enumerate(FORCE_PAIRS):
+            dq = d[:, i, j]
+            want = [h_pair[q], np.log1p(s_q[q]) / 4, h_pair[q] * np.log1p(s_q[q]) / 4,
+                    close[i, j], dq.min() / 3, dq.mean() / 3, np.mean(dq < 0.55),
+                    float(k in (i, j)), np.mean(np.minimum(speed[:, i], speed[:, j])) / 5,
+                    (h_mass[i] + h_mass[j]) / 2]
+            np.testing.assert_allclose(pairs[a, q], want, rtol=1e-4, atol=1e-5)
+        for m in range(4):
+            others = [o for o in range(4) if o != m]
+            grab = float(m == k)
+            pair_s = sum(s_q[q] for q, pr in enumerate(FORCE_PAIRS) if m in pr)
+            want = [h_mass[m], grab, grab * np.linalg.norm(cursor - pos[m]) / 3,
+                    grab * np.linalg.norm(path[-1] - pos[m]) / 3,
+                    speed[:, m].mean() / 5, speed[:, m].max() / 5,
+                    sum(h_pair[q] for q, pr in enumerate(FORCE_PAIRS) if m in pr) / 3,
+                    close[m, others].sum() / 3, np.log1p(pair_s) / 4,
+                    np.mean(np.any(d[:, m, others] < 0.55, axis=-1))]
+            np.testing.assert_allclose(pucks[a, m], want, rtol=1e-4, atol=1e-5)
+    picked = jnp.asarray([[0, 222], [644, 17]])  # the learner's path: the asked actions only
+    batch = jnp.stack([jnp.stack([b, b]), jnp.stack([b, b])])
+    sub_k, sub_q = (np.asarray(x) for x in factor_features(batch, 10, picked))
+    assert sub_k.shape == (2, 2, 1, 4, N_PUCK_FEATURES)
+    np.testing.assert_allclose(sub_k[..., 0, :, :], pucks[np.asarray(picked)], rtol=1e-5,
+                               atol=1e-6)
+    np.testing.assert_allclose(sub_q[..., 0, :, :], pairs[np.asarray(picked)], rtol=1e-5,
+                               atol=1e-6)
+
+
+@pytest.mark.parametrize("table", [True, False])
+def test_factors_head_sums_one_scorer_over_the_pucks_and_one_over_the_pairs(table):
+    """The "factors" head adds, to the "near" head's score, one MLP per kind of factor shared
+    by all its members: relabelling the pucks permutes the per-factor terms and leaves their
+    sum alone, and net(obs, action) equals net(obs)[action]."""
+    env, state, b = _state()
+    net = make_network("belief", n_frames=10, belief_hidden=(32,), belief_head="factors",
+                       belief_table=table)
+    obs = jnp.stack([state.obs, env.reset_to(0).obs])
+    params = net.init(jax.random.PRNGKey(0), obs[0])
+    assert {"puck_scorer", "pair_scorer"} <= set(params["params"])
+    q = np.asarray(net.apply(params, obs))
+    actions = jnp.asarray([3, 640])
+    np.testing.assert_allclose(net.apply(params, obs, actions), q[[0, 1], [3, 640]],
+                               rtol=1e-5, atol=1e-6)
+    # one scorer alone: a sum over the factor axis of one shared MLP, so the order of the
+    # factors does not matter but every factor's features do
+    pk, pq = factor_features(b, 10)
+    for f in (pk, pq):
+        scorer = FactorScorer(16)
+        x = jnp.linspace(-1.0, 1.0, 32)
+        sp = scorer.init(jax.random.PRNGKey(1), x, f)
+        t = np.asarray(scorer.apply(sp, x, f))
+        assert t.shape == (645,) and np.std(t) > 0
+        np.testing.assert_allclose(scorer.apply(sp, x, f[:, ::-1]), t, rtol=1e-5, atol=1e-5)
+        each = [np.asarray(scorer.apply(sp, x, f[:, n:n + 1])) for n in range(f.shape[1])]
+        np.testing.assert_allclose(np.sum(each, 0), t, rtol=1e-4, atol=1e-5)
+        bumped = f.at[:, 0, 0].add(1.0)
+        assert np.max(np.abs(np.asarray(scorer.apply(sp, x, bumped)) - t)) > 1e-4
