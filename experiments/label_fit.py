@@ -16,6 +16,12 @@ held-out and on fitted states. The greedy policy needs that order within a state
 error also pays for the differences between states, which are 2-3 times larger
 (docs/agents.md).
 
+Each report also gives the *top regret*: the best of those labels minus the label of the
+action with the largest Q, averaged over states (bits; what a greedy choice among them loses).
+The first row gives the same two measures, on the held-out states, for a choice at random
+(its regret: the best label minus the mean) and for :func:`pull_score`, a one-line hand-made
+score, as yardsticks.
+
 ``--loss centred`` fits each state's labels minus their mean (the order within a state
 only). The rows are printed as JSON lines and written to ``--out`` (atomically) if given.
 
@@ -39,6 +45,7 @@ import optax
 from scipy import stats
 
 from agents import dqn, training
+from agents.factor_features import factor_features
 from experiments import runs
 from experiments.evaluate import load_carry
 from experiments.train import parse_sets
@@ -52,6 +59,26 @@ def rank_agreement(q, labels) -> float:
     whose labels are all equal are left out); NaN if none is left."""
     r = [stats.spearmanr(a, b).statistic for a, b in zip(q, labels) if np.ptp(b) > 0]
     return float(np.mean(r)) if r else float("nan")
+
+
+def top_regret(q, labels) -> float:
+    """Mean over rows of the best label minus the label of the row's largest q (q, labels
+    [S, K]): what a greedy choice among those K actions loses, in the labels' units."""
+    q, labels = np.asarray(q), np.asarray(labels)
+    pick = np.take_along_axis(labels, np.argmax(q, 1)[:, None], 1)[:, 0]
+    return float(np.mean(labels.max(1) - pick))
+
+
+def pull_score(obs, actions, frames_size: int, n_frames: int):
+    """A one-line hand-made score to compare a network with: the grabbed puck's mass entropy
+    times the cursor's distance from it (how hard the action throws what is unknown;
+    :mod:`agents.factor_features`). obs [S, D], actions [S, K] -> [S, K] (0 for no grab)."""
+    def one(o, a):
+        pucks, _ = factor_features(o[frames_size:], n_frames, a)        # [K, 1, 4, F]
+        return jnp.sum(pucks[:, 0, :, 0] * pucks[:, 0, :, 2], -1)
+    f = jax.jit(jax.vmap(one))
+    return np.concatenate([np.asarray(f(obs[c], actions[c]))
+                           for c in np.array_split(np.arange(len(obs)), max(1, len(obs) // 1024))])
 
 
 def fit(cfg, obs_size: int, obs, actions, labels, fitted, held_out, uniform: slice,
@@ -81,10 +108,11 @@ def fit(cfg, obs_size: int, obs, actions, labels, fitted, held_out, uniform: sli
 
     q_jit = jax.jit(q_of)
 
-    def agreement(params, idx):
+    def agreement(params, idx):  # (rank agreement, top regret) on the uniform draws
         q = np.concatenate([np.asarray(q_jit(params, obs[c], actions[c]))
                             for c in np.array_split(idx, max(1, len(idx) // 1024))])
-        return rank_agreement(q[:, uniform], labels[idx][:, uniform])
+        return (rank_agreement(q[:, uniform], labels[idx][:, uniform]),
+                top_regret(q[:, uniform], labels[idx][:, uniform]))
 
     rng = np.random.default_rng(seed)
     params, opt = ts.params, tx.init(ts.params)
@@ -94,8 +122,10 @@ def fit(cfg, obs_size: int, obs, actions, labels, fitted, held_out, uniform: sli
         b = fitted[rng.integers(0, len(fitted), STATES_PER_STEP)]
         params, opt, value = update(params, opt, obs[b], actions[b], labels[b])
         if k % every == 0 or k == steps:
-            rows.append(dict(step=k, loss=float(value), held_out=agreement(params, held_out),
-                             fitted=agreement(params, fitted[:len(held_out)])))
+            (r_out, g_out), (r_fit, g_fit) = (agreement(params, held_out),
+                                              agreement(params, fitted[:len(held_out)]))
+            rows.append(dict(step=k, loss=float(value), held_out=r_out, fitted=r_fit,
+                             held_out_regret=g_out, fitted_regret=g_fit))
     return rows
 
 
@@ -147,12 +177,18 @@ def main(argv=None) -> int:
     n_out = max(1, int(round(n * args.holdout)))
     if n - n_out < 1:
         ap.error(f"{n} labelled states: too few to hold out {args.holdout}")
-    rows = fit(net_cfg, obs.shape[1], obs, actions, labels, perm[n_out:], np.sort(perm[:n_out]),
-               slice(cfg.label_top, cfg.label_actions), args.steps, args.loss, args.seed)
+    out, uni = np.sort(perm[:n_out]), slice(cfg.label_top, cfg.label_actions)
+    rows = fit(net_cfg, obs.shape[1], obs, actions, labels, perm[n_out:], out, uni,
+               args.steps, args.loss, args.seed)
+    hand = pull_score(obs[out], actions[out], cfg.n_frames * 16, cfg.n_frames)[:, uni]
+    y_out = labels[out][:, uni]
     head = dict(task=cfg.task, runs=[str(d) for d in args.run], states=n, held_out=n_out,
                 labels_per_state=cfg.label_actions, label_top=cfg.label_top, loss=args.loss,
                 set=overrides, within_state_sd=float(labels.std(1).mean()),
-                between_state_sd=float(labels.mean(1).std()))
+                between_state_sd=float(labels.mean(1).std()),
+                random_regret=float(np.mean(y_out.max(1) - y_out.mean(1))),
+                pull_score_held_out=rank_agreement(hand, y_out),
+                pull_score_regret=top_regret(hand, y_out))
     text = "".join(json.dumps(r) + "\n" for r in [head] + rows)
     sys.stdout.write(text)
     if args.out is not None:

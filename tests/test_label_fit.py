@@ -56,6 +56,27 @@ def test_rank_agreement():
     assert np.isnan(label_fit.rank_agreement(y[1:2], y[1:2]))
 
 
+def test_top_regret_and_the_pull_score():
+    """The regret is the best label minus that of the largest q; the pull score is the
+    grabbed puck's mass entropy times the cursor's distance from it, 0 for no grab."""
+    y = np.array([[0.0, 1.0, 2.0], [3.0, 1.0, 0.0]])
+    assert label_fit.top_regret(y, y) == 0.0
+    assert label_fit.top_regret(-y, y) == pytest.approx(2.5)
+    cfg = make_config("belief", task="mass", hypotheses="small:4x4", n_frames=10)
+    env = make_env(cfg, "train")
+    state = env.step(env.reset_to(0), 123)
+    obs = np.asarray(state.obs)[None]
+    grab = [5 * 7 + 1, 5 * 7 + 4, 5 * 7]  # pucks 1 and 4, then no grab
+    score = label_fit.pull_score(obs, np.asarray([grab]), env.frames_size, 10)
+    b = obs[0, env.frames_size:]
+    pos = np.asarray(state.info["world"].pos)
+    cursor = np.asarray(state.info["cursor"])
+    h_mass = b[-10:-6]
+    want = [h_mass[k] * np.linalg.norm(cursor - pos[k]) / 3 for k in (0, 3)] + [0.0]
+    np.testing.assert_allclose(score[0], want, rtol=1e-5, atol=1e-6)
+    assert want[0] > 0
+
+
 @pytest.mark.parametrize("loss", label_fit.LOSSES)
 def test_a_fresh_network_learns_an_order_that_carries_to_held_out_states(loss):
     """Labels that follow the grabbed puck (an action feature) plus a state's own offset:
