@@ -45,6 +45,7 @@ from physim.observer import TARGETS
 
 PRESETS = ("paper", "fast", "belief")
 REWARD_TARGETS = ("realized", "expected")
+REWARD_SCALES = ("bits", "remaining")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,6 +79,11 @@ class TrainConfig:
     # expected_truths truths drawn from that belief: physim.expected_gain); the episode's
     # stopping rule and its records use the realized reward either way
     reward_target: str = "realized"
+    # the learner's reward units: "bits" (as the environment gives them) or "remaining"
+    # (bits / the target entropy left before the action, at least 5% of the prior's): with
+    # gamma = 0 the greedy action is the same, but the squared error weighs a late state's
+    # order of actions as much as a first state's (model "belief", gamma = 0 only)
+    reward_scale: str = "bits"
     expected_truths: int = 8
     # labelled actions: per episode and step, this many more actions drawn uniformly go into
     # the replay with their expected reward under the belief (PhysimEnv.expected_reward,
@@ -142,6 +148,14 @@ class TrainConfig:
         if self.reward_target not in REWARD_TARGETS:
             raise ValueError(f"unknown reward_target {self.reward_target!r}: expected one of "
                              f"{REWARD_TARGETS}")
+        if self.reward_scale not in REWARD_SCALES:
+            raise ValueError(f"unknown reward_scale {self.reward_scale!r}: expected one of "
+                             f"{REWARD_SCALES}")
+        if self.reward_scale != "bits" and (self.model != "belief" or self.gamma != 0):
+            raise ValueError(f"reward_scale={self.reward_scale!r} reads the belief "
+                             "observation and keeps the greedy action only for a bandit: it "
+                             f"needs model 'belief' and gamma = 0, got {self.model!r}, "
+                             f"gamma = {self.gamma}")
         v = self.label_actions
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
             raise ValueError(f"label_actions must be an int >= 0, got {self.label_actions!r}")

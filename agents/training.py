@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from typing import Optional
 
 import chex
@@ -47,7 +48,7 @@ from agents.sharding import Layout, abstract
 from agents import replay as rb
 from agents.dqn import QTrainState
 from agents.networks import program_model, uses_target_network
-from physim import observer as O
+from physim import belief_obs, observer as O
 
 RECORD_FIELDS = ("target_bits", "mismatched_bits", "steps", "loss", "epsilon", "condition")
 
@@ -209,6 +210,17 @@ def _subset_labels(cfg, env, state: State, actions, key, layout: Layout):
     return layout.map_envs(one)(state, actions, jax.random.split(key, cfg.n_envs))
 
 
+def _per_remaining_bit(env, trans: rb.Transitions) -> rb.Transitions:
+    """``reward_scale="remaining"``: each transition's reward divided by the target entropy
+    left in its state (bits, read from its belief observation; at least 5% of the prior's,
+    which the stopping rule keeps a state above)."""
+    space = env.space
+    prior = math.log2(space.n_masses if env.target == "mass" else space.n_forces)
+    h = belief_obs.target_entropy_bits(trans.obs[..., env.frames_size:], space.n_masses,
+                                       space.n_forces, env.target)
+    return trans.replace(reward=trans.reward / jnp.maximum(h, 0.05 * prior))
+
+
 def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
              layout: Layout = Layout(), online_boot=None, active=None) -> tuple[Carry, Records]:
     """One environment step of all E episodes, with learning and bookkeeping
@@ -240,6 +252,8 @@ def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
     if cfg.label_actions:  # more keys only with the option: runs without it stay bit for bit
         key, k_lab, k_lab_truth = jax.random.split(key, 3)
         trans = _with_labelled(cfg, env, state, trans, k_lab, k_lab_truth, layout, q)
+    if cfg.reward_scale == "remaining":
+        trans = _per_remaining_bit(env, trans)
     ts, buf, loss, updated = _learn(cfg, carry.ts, carry.replay, trans, k_learn, layout,
                                     online_boot)
     loss_sum = carry.loss_sum + jnp.where(updated, loss, 0.0)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from agents import dqn, training
+from agents import replay as rb
 from agents.action_features import (N_FEATURES, N_NEAR_FEATURES, N_SENSE_FEATURES,
                                     action_features, n_features)
 from agents.config import TrainConfig, make_config, make_env, training_env
@@ -416,3 +417,58 @@ def test_drawn_training_conditions_change_the_training_env_only():
         TrainConfig.from_json(drawn.to_json()[:-1] + ', "bogus": 1}')
     with pytest.raises(ValueError, match="train_conditions must be an int >= 0"):
         _tiny_cfg(train_conditions=-1)
+
+
+def _assert_per_remaining_bit(env, data):
+    """data: Transitions of taken actions whose reward is per remaining bit: times the
+    entropy left in obs (floored at 5% of the prior's) it is the drop to next obs."""
+    space = env.space
+    h, h_next = (np.asarray(belief_obs.target_entropy_bits(
+        o[:, env.frames_size:], space.n_masses, space.n_forces, "force"), np.float64)
+        for o in (data.obs, data.next_obs))
+    floor = 0.05 * math.log2(space.n_forces)
+    np.testing.assert_allclose(np.asarray(data.reward, np.float64) * np.maximum(h, floor),
+                               h - h_next, atol=2e-5)
+    assert np.any(np.abs(h - h_next) > 1e-2) and np.any(h < math.log2(space.n_forces) - 1e-2)
+    return h_next
+
+
+def test_rewards_per_remaining_bit_are_the_bits_over_the_entropy_left():
+    """reward_scale="remaining": a transition's reward (the drop of the target entropy, read
+    here from its obs and next obs) divided by the entropy its state had left; refused where
+    it would change the greedy policy."""
+    env = make_env(_tiny_cfg("force", reward_scale="remaining"))
+    states = [env.reset_to(4)]
+    for a in (300, 17, 544):
+        states.append(env.step(states[-1], a))
+    trans = rb.Transitions(obs=jnp.stack([s.obs for s in states[:-1]]),
+                           action=jnp.asarray([300, 17, 544], jnp.int32),
+                           reward=jnp.stack([s.reward for s in states[1:]]),
+                           next_obs=jnp.stack([s.obs for s in states[1:]]),
+                           done=jnp.zeros((3,), jnp.float32))
+    scaled = training._per_remaining_bit(env, trans)
+    np.testing.assert_array_equal(scaled.obs, trans.obs)
+    h_next = _assert_per_remaining_bit(env, scaled)
+    # the entry read back is the observer's entropy of the force marginal
+    summ = O.posterior_summary(states[-1].info["belief"], env.space.n_masses,
+                               env.space.n_forces)
+    np.testing.assert_allclose(h_next[-1], summ["force_entropy"], rtol=1e-5)
+    with pytest.raises(ValueError, match="reward_scale"):
+        make_config("fast", reward_scale="remaining")             # gamma 0.5, the frames
+    with pytest.raises(ValueError, match="reward_scale"):
+        make_config("belief", reward_scale="remaining", gamma=0.5)
+    with pytest.raises(ValueError, match="reward_scale"):
+        make_config("belief", reward_scale="nats")
+
+
+@pytest.mark.slow  # minutes: the compile of one training step
+def test_the_training_step_stores_rewards_per_remaining_bit():
+    cfg = _tiny_cfg("force", reward_scale="remaining")
+    env = make_env(cfg)
+    step = jax.jit(lambda c: training.env_step(cfg, env, c, training._empty_records(cfg),
+                                               jnp.int32(0))[0])
+    carry = training.init_carry(cfg, env, jax.random.PRNGKey(3))
+    for _ in range(3):  # fewer rows than a batch: no update yet
+        carry = step(carry)
+    assert int(carry.replay.size) == 6
+    _assert_per_remaining_bit(env, jax.tree.map(lambda a: a[:6], carry.replay.data))
