@@ -141,9 +141,9 @@ class TrainConfig:
             raise ValueError(f"unknown belief_head {self.belief_head!r}: expected one of "
                              f"{BELIEF_HEADS}")
         if not self.belief_table and self.belief_head not in ("actions", "near", "sense",
-                                                              "factors"):
+                                                              "factors", "gated"):
             raise ValueError("belief_table=False needs belief_head 'actions', 'near', "
-                             "'sense' or 'factors', got "
+                             "'sense', 'factors' or 'gated', got "
                              f"{self.belief_head!r}")
         if self.reward_target not in REWARD_TARGETS:
             raise ValueError(f"unknown reward_target {self.reward_target!r}: expected one of "

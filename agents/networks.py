@@ -94,8 +94,8 @@ class RQNetwork(nn.Module):
         return jnp.reshape(q, batch + (self.n_actions,))
 
 
-BELIEF_HEADS = ("plain", "factored", "actions", "near", "sense", "factors")
-_FEATURE_HEADS = ("actions", "near", "sense", "factors")
+BELIEF_HEADS = ("plain", "factored", "actions", "near", "sense", "factors", "gated")
+_FEATURE_HEADS = ("actions", "near", "sense", "factors", "gated")
 
 
 class BeliefQNetwork(nn.Module):
@@ -126,8 +126,13 @@ class BeliefQNetwork(nn.Module):
       features and over the 6 pairs on theirs (:mod:`agents.factor_features`). What it
       learns of one pair holds for the other five.
 
+    * ``"gated"``: the ``"factors"`` head's two sums alone (no ``"near"`` scorer), each
+      factor's term made >= 0 and proportional to its entropy (softplus(MLP) times the
+      factor's mass or force entropy, its first feature): what an action can reveal about a
+      factor is bounded by what is unknown of it, so a known pair adds nothing.
+
     With ``table=False`` the per-action table A_joint is left out (the ``"actions"``,
-    ``"near"``, ``"sense"`` and ``"factors"`` heads only): Q = V(h) + MLP(W h + U phi(a)), so an action's score comes from
+    ``"near"``, ``"sense"``, ``"factors"`` and ``"gated"`` heads only): Q = V(h) + MLP(W h + U phi(a)), so an action's score comes from
     its features alone. A_joint has a row of weights per action, trained only on the few
     transitions that took that action (about 8 per action in an 800-episode run), and the
     greedy argmax over 645 such rows picks the ones whose noise came out high.
@@ -175,6 +180,16 @@ class BeliefQNetwork(nn.Module):
             # a = obj + 5 * kind: the [kind, obj] grid flattened in C order
             adv = adv + jnp.reshape(a_kind[..., :, None] + a_obj[..., None, :], adv.shape)
         q = value + adv
+        if self.head == "gated":  # the factor terms alone, each bounded by what is unknown
+            n_frames = self.frames_size // 16
+            scorers = [FactorScorer(self.action_hidden, gate=True, name=f"{n}_scorer")
+                       for n in ("puck", "pair")]
+            if action is not None:
+                q_a = sum(score(x, f)[..., 0] for f, score in
+                          zip(factor_features(belief, n_frames, action), scorers))
+                return jnp.take_along_axis(q, jnp.asarray(action)[..., None], -1)[..., 0] + q_a
+            return q + sum(score(x, f) for f, score in
+                           zip(factor_features(belief, n_frames), scorers))
         if self.head in _FEATURE_HEADS:
             n_frames = self.frames_size // 16
             near = self.head in ("near", "sense", "factors")
@@ -210,13 +225,17 @@ class FactorScorer(nn.Module):
     one MLP, shared by all of them, on (W x, U f) [..., A]."""
 
     hidden: int = 64
+    gate: bool = False
 
     @nn.compact
     def __call__(self, x, f):
         h = nn.Dense(self.hidden)(x)[..., None, None, :]                # [..., 1, 1, U]
         z = nn.relu(h + nn.Dense(self.hidden, use_bias=False)(f))       # [..., A, N, U]
         z = nn.relu(nn.Dense(self.hidden)(z))
-        return jnp.sum(nn.Dense(1)(z)[..., 0], -1)                      # [..., A]
+        out = nn.Dense(1)(z)[..., 0]                                    # [..., A, N]
+        if self.gate:  # >= 0 and at most in proportion to the factor's entropy, f[..., 0]
+            out = nn.softplus(out) * jnp.maximum(f[..., 0], 0.0)
+        return jnp.sum(out, -1)                                         # [..., A]
 
 
 def program_model(model: str) -> str:

@@ -105,3 +105,23 @@ def test_factors_head_sums_one_scorer_over_the_pucks_and_one_over_the_pairs(tabl
         np.testing.assert_allclose(np.sum(each, 0), t, rtol=1e-4, atol=1e-5)
         bumped = f.at[:, 0, 0].add(1.0)
         assert np.max(np.abs(np.asarray(scorer.apply(sp, x, bumped)) - t)) > 1e-4
+
+
+def test_a_gated_factor_adds_nothing_once_it_is_known():
+    """FactorScorer(gate=True) (the "gated" head): each factor's term is >= 0 and scales with
+    its entropy (the first feature), so a known factor adds 0; the head is the two sums."""
+    env, state, b = _state()
+    _, pq = factor_features(b, 10)
+    scorer = FactorScorer(16, gate=True)
+    x = jnp.linspace(-1.0, 1.0, 32)
+    sp = scorer.init(jax.random.PRNGKey(2), x, pq)
+    each = np.stack([np.asarray(scorer.apply(sp, x, pq[:, n:n + 1])) for n in range(6)], -1)
+    assert np.all(each >= 0) and np.all(each[:, np.asarray(pq[0, :, 0]) > 0.05].max(0) > 0)
+    known = pq.at[:, 2, 0].set(0.0)
+    np.testing.assert_allclose(scorer.apply(sp, x, known[:, 2:3]), 0.0, atol=1e-7)
+    net = make_network("belief", n_frames=10, belief_hidden=(32,), belief_head="gated",
+                       belief_table=False)
+    params = net.init(jax.random.PRNGKey(0), state.obs)
+    assert set(params["params"]) == {"Dense_0", "Dense_1", "puck_scorer", "pair_scorer"}
+    q = np.asarray(net.apply(params, state.obs))
+    np.testing.assert_allclose(net.apply(params, state.obs, jnp.asarray(17)), q[17], rtol=1e-5)
