@@ -14,7 +14,8 @@ JSON (``DIR/config.json``). Three presets:
   per step rewards an informative action. With 0.5 the immediate information gain dominates
   the value, which is what separates actions (see docs/agents.md for the measurements).
 * ``belief``: the belief-aware network (model ``belief``,
-  :class:`agents.networks.BeliefQNetwork` with the action-feature head ``"near"``) on
+  :class:`agents.networks.BeliefQNetwork` with the per-puck and per-pair head ``"gated"``
+  and no per-action table) on
   ``PhysimEnv(observation="frames+belief")``; 16 parallel episodes, the ``fast`` replay,
   8 minibatch updates per environment step, Adam 1e-3 and gamma = 0: each action
   is scored by its own expected information gain (a contextual bandit, as the greedy planner
@@ -210,7 +211,7 @@ _PRESET_FIELDS = {
                  double_q=True, gamma=0.5, chunk_episodes=40),
     "belief": dict(model="belief", n_envs=16, replay_capacity=20000, batch_size=64,
                    updates_per_step=8, double_q=True, gamma=0.0, learning_rate=1e-3,
-                   belief_head="near", chunk_episodes=40),
+                   belief_head="gated", belief_table=False, chunk_episodes=40),
 }
 
 
