@@ -1,10 +1,13 @@
 """Compare evaluations: per-game statistics of eval.jsonl files and Welch t-tests (scipy).
 
-    python -m experiments.stats A/eval.jsonl B/eval.jsonl [--k 3]
+    python -m experiments.stats A/eval.jsonl B/eval.jsonl [--k 3] [--by-condition]
 
 Prints one JSON line: for each file the mean and standard deviation of the per-game target
 bits, mismatched bits, actions taken (done_step) and target bits after the first k actions;
-then Welch's t-test (unequal variances) of A against B on each. Because an episode stops once
+then Welch's t-test (unequal variances) of A against B on each. With ``--by-condition``
+also, per test condition, each file's mean actions over its games there, and which
+conditions A needs fewer, as many or more actions on (:func:`by_condition`): where a
+policy beats another, not only whether. Because an episode stops once
 95% of the target entropy is found, target bits per game saturate near 0.95 x 5 bits for any
 policy that gets there within 24 actions; how *fast* it gets there (done_step, bits after k
 actions) is what tells policies apart.
@@ -59,17 +62,47 @@ def compare(a_rows: list[dict], b_rows: list[dict], k: int = 3) -> dict:
                 welch={m: welch(a[m], b[m]) for m in a})
 
 
+def by_condition(a_rows: list[dict], b_rows: list[dict]) -> dict:
+    """Per condition (games of several seeds pooled): A's and B's mean done_step, the
+    conditions where A's mean is below, equal to or above B's (sorted lists of condition
+    indices), and how many of A's single games took fewer / as many actions as B's mean on
+    their condition. Only conditions that both files played count; ``only_a`` and
+    ``only_b`` list the others."""
+    def means(rows):
+        games: dict[int, list[float]] = {}
+        for r in rows:
+            games.setdefault(int(r["condition"]), []).append(float(r["done_step"]))
+        return games
+    ga, gb = means(a_rows), means(b_rows)
+    both = sorted(set(ga) & set(gb))
+    ma = {c: float(np.mean(ga[c])) for c in both}
+    mb = {c: float(np.mean(gb[c])) for c in both}
+    return dict(
+        mean_a={str(c): ma[c] for c in both}, mean_b={str(c): mb[c] for c in both},
+        fewer=[c for c in both if ma[c] < mb[c]], equal=[c for c in both if ma[c] == mb[c]],
+        more=[c for c in both if ma[c] > mb[c]],
+        games_fewer=int(sum(x < mb[c] for c in both for x in ga[c])),
+        games_equal=int(sum(x == mb[c] for c in both for x in ga[c])),
+        games=int(sum(len(ga[c]) for c in both)),
+        only_a=sorted(set(ga) - set(gb)), only_b=sorted(set(gb) - set(ga)))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m experiments.stats",
                                  description="Welch t-tests between two eval.jsonl files.")
     ap.add_argument("a", type=Path)
     ap.add_argument("b", type=Path)
     ap.add_argument("--k", type=int, default=3, help="bits after the first k actions")
+    ap.add_argument("--by-condition", action="store_true",
+                    help="also each condition's mean actions and where A needs fewer")
     args = ap.parse_args(argv)
     for p in (args.a, args.b):
         if not p.is_file():
             ap.error(f"no such file: {p}")
-    out = compare(read_jsonl(args.a), read_jsonl(args.b), args.k)
+    a_rows, b_rows = read_jsonl(args.a), read_jsonl(args.b)
+    out = compare(a_rows, b_rows, args.k)
+    if args.by_condition:
+        out["by_condition"] = by_condition(a_rows, b_rows)
     print(json.dumps(dict(files=[str(args.a), str(args.b)], **out)))
     return 0
 
