@@ -307,15 +307,16 @@ def test_resume_equals_uninterrupted(tmp_path):
 def test_resume_to_more_episodes_keeps_the_overshoot(tmp_path):
     """With parallel episodes the last chunk can finish more episodes than --episodes asked
     for; they wait in metrics_pending.jsonl, and a resume to a larger --episodes logs them, so
-    the log equals an uninterrupted run's (before, those episodes were lost). With seed 5 the
-    two parallel episodes that end the run's 8th and 9th episodes end at the same step.
+    the log equals an uninterrupted run's (before, those episodes were lost). With seed 10 the
+    two parallel episodes that end the run's 8th and 9th episodes end at the same step (a
+    scan of seeds 0-10 under the gated preset; seed 5 did it under the near preset).
     (In this file, so that it shares the compiled program of the test above.)"""
-    _train(tmp_path / "full", "--episodes", "10", "--seed", "5")
+    _train(tmp_path / "full", "--episodes", "10", "--seed", "10")
     d = tmp_path / "short"
-    _train(d, "--episodes", "8", "--seed", "5")
+    _train(d, "--episodes", "8", "--seed", "10")
     assert len(read_jsonl(d / "metrics.jsonl")) == 8
     assert [r["episode"] for r in read_jsonl(d / train.PENDING)] == [8]  # not vacuous
-    assert train.main(["--resume", "--episodes", "10", "--seed", "5", "--out", str(d),
+    assert train.main(["--resume", "--episodes", "10", "--seed", "10", "--out", str(d),
                        "--no-progress"]) == 0
     assert (d / "metrics.jsonl").read_bytes() == (tmp_path / "full" / "metrics.jsonl").read_bytes()
     assert not (d / train.PENDING).exists()

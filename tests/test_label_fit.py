@@ -80,9 +80,11 @@ def test_top_regret_and_the_pull_score():
 @pytest.mark.parametrize("loss", label_fit.LOSSES)
 def test_a_fresh_network_learns_an_order_that_carries_to_held_out_states(loss):
     """Labels that follow the grabbed puck (an action feature) plus a state's own offset:
-    fitted on 48 states, the order holds on 16 others."""
+    fitted on 48 states, the order holds on 16 others. The `near` head with its table: the
+    gated preset's terms vanish for the half of these random states' factors whose entropy
+    feature is <= 0."""
     cfg = make_config("belief", task="mass", hypotheses="small:4x4", n_frames=10,
-                      belief_width=32)
+                      belief_width=32, belief_head="near", belief_table=True)
     size = make_env(cfg, "train").observation_size
     rng = np.random.default_rng(0)
     n, k = 64, 8
