@@ -41,7 +41,10 @@ def create_train_state(cfg, key: jax.Array, obs_size: int) -> QTrainState:
     net = make_network(cfg.model, cfg.rqn_hidden, cfg.n_frames, cfg.q_init, cfg.obs_norm,
                        (cfg.belief_width,) * cfg.belief_layers, cfg.belief_frames,
                        cfg.belief_head, cfg.belief_table, cfg.belief_action_hidden)
-    params = net.init(key, jnp.zeros((obs_size,), jnp.float32))
+    # jitted: op by op, the belief heads' init scores all 645 actions' features eagerly
+    # (10.7 s for the gated preset's network against 1.2 s jitted, bit for bit the same
+    # parameters; 2.0 against 0.8 s for the RQN)
+    params = jax.jit(net.init)(key, jnp.zeros((obs_size,), jnp.float32))
     ts = QTrainState.create(apply_fn=net.apply, params=params, tx=_adam(cfg.learning_rate),
                             target_params=params)
     # flax starts the step count as a Python int (a weakly typed argument to jit); as an

@@ -96,9 +96,10 @@ def test_action_scorer_width_is_a_setting():
     widths = {leaf.shape[-1] for leaf in jax.tree_util.tree_leaves(ts.params) if leaf.ndim == 2}
     assert 24 in widths and 64 not in widths
     obs = jax.random.uniform(jax.random.PRNGKey(1), (3, make_env(cfg).observation_size))
-    q = ts.apply_fn(ts.params, obs)
+    apply = jax.jit(ts.apply_fn)   # op by op the 645 actions' features take seconds
+    q = apply(ts.params, obs)
     a = jnp.array([0, 300, 644])
-    np.testing.assert_allclose(ts.apply_fn(ts.params, obs, a), q[jnp.arange(3), a], rtol=1e-5,
+    np.testing.assert_allclose(apply(ts.params, obs, a), q[jnp.arange(3), a], rtol=1e-5,
                                atol=1e-6)
 
 
@@ -142,11 +143,12 @@ def test_q_of_the_taken_action_equals_its_entry(head, table):
                        belief_table=table)
     env = make_env(_tiny_cfg())
     obs = jax.vmap(env.reset_to)(jnp.arange(6)).obs
-    params = net.init(jax.random.PRNGKey(0), obs[0])
+    params = jax.jit(net.init)(jax.random.PRNGKey(0), obs[0])
     actions = jnp.asarray([0, 1, 99, 300, 643, 644])
-    q = net.apply(params, obs)
+    apply = jax.jit(net.apply)
+    q = apply(params, obs)
     assert q.shape == (6, 645)
-    np.testing.assert_allclose(net.apply(params, obs, actions),
+    np.testing.assert_allclose(apply(params, obs, actions),
                                np.asarray(q)[np.arange(6), np.asarray(actions)], rtol=1e-5,
                                atol=1e-6)
 

@@ -13,6 +13,10 @@ from agents.networks import FactorScorer, make_network
 from physim.actions import action_path, eased_kind, encode_action
 from physim.hypotheses import FORCE_PAIRS
 
+# jitted: op by op, the 645 actions' rollouts take seconds per call (the tests' cost)
+_factors = jax.jit(factor_features, static_argnums=1)
+_actions = jax.jit(action_features, static_argnums=(1, 2, 3))
+
 
 def _state():
     cfg = make_config("belief", task="force", hypotheses="small:4x4", n_frames=10, n_envs=2,
@@ -27,13 +31,13 @@ def test_factor_features_follow_the_docstring():
     others coasting, then per puck and per pair the features in the docstring's order; they
     reuse the sensitivity block's S_q."""
     env, state, b = _state()
-    pucks, pairs = (np.asarray(x) for x in factor_features(b, 10))
+    pucks, pairs = (np.asarray(x) for x in _factors(b, 10))
     assert pucks.shape == (645, 4, N_PUCK_FEATURES) and pairs.shape == (645, 6, N_PAIR_FEATURES)
     pos = np.asarray(state.info["world"].pos, np.float64)
     vel = np.asarray(state.info["world"].vel, np.float64)
     cursor = np.asarray(state.info["cursor"], np.float64)
     h_mass, h_pair = np.asarray(b[-10:-6], np.float64), np.asarray(b[-6:], np.float64)
-    sense = np.asarray(action_features(b, 10, True, True))[:, -13:-7]   # log1p(S_q) / 4
+    sense = np.asarray(_actions(b, 10, True, True))[:, -13:-7]   # log1p(S_q) / 4
     p = np.arange(1, 9) / 8
     dt = (10 / 60.0) / 8
     for a in (encode_action(eased_kind("quad-out", 2), 3), encode_action(eased_kind("linear", 1), 0)):
@@ -68,7 +72,7 @@ def test_factor_features_follow_the_docstring():
             np.testing.assert_allclose(pucks[a, m], want, rtol=1e-4, atol=1e-5)
     picked = jnp.asarray([[0, 222], [644, 17]])  # the learner's path: the asked actions only
     batch = jnp.stack([jnp.stack([b, b]), jnp.stack([b, b])])
-    sub_k, sub_q = (np.asarray(x) for x in factor_features(batch, 10, picked))
+    sub_k, sub_q = (np.asarray(x) for x in _factors(batch, 10, picked))
     assert sub_k.shape == (2, 2, 1, 4, N_PUCK_FEATURES)
     np.testing.assert_allclose(sub_k[..., 0, :, :], pucks[np.asarray(picked)], rtol=1e-5,
                                atol=1e-6)
@@ -85,15 +89,16 @@ def test_factors_head_sums_one_scorer_over_the_pucks_and_one_over_the_pairs(tabl
     net = make_network("belief", n_frames=10, belief_hidden=(32,), belief_head="factors",
                        belief_table=table)
     obs = jnp.stack([state.obs, env.reset_to(0).obs])
-    params = net.init(jax.random.PRNGKey(0), obs[0])
+    params = jax.jit(net.init)(jax.random.PRNGKey(0), obs[0])
     assert {"puck_scorer", "pair_scorer"} <= set(params["params"])
-    q = np.asarray(net.apply(params, obs))
+    apply = jax.jit(net.apply)
+    q = np.asarray(apply(params, obs))
     actions = jnp.asarray([3, 640])
-    np.testing.assert_allclose(net.apply(params, obs, actions), q[[0, 1], [3, 640]],
+    np.testing.assert_allclose(apply(params, obs, actions), q[[0, 1], [3, 640]],
                                rtol=1e-5, atol=1e-6)
     # one scorer alone: a sum over the factor axis of one shared MLP, so the order of the
     # factors does not matter but every factor's features do
-    pk, pq = factor_features(b, 10)
+    pk, pq = _factors(b, 10)
     for f in (pk, pq):
         scorer = FactorScorer(16)
         x = jnp.linspace(-1.0, 1.0, 32)
@@ -111,7 +116,7 @@ def test_a_gated_factor_adds_nothing_once_it_is_known():
     """FactorScorer(gate=True) (the "gated" head): each factor's term is >= 0 and scales with
     its entropy (the first feature), so a known factor adds 0; the head is the two sums."""
     env, state, b = _state()
-    _, pq = factor_features(b, 10)
+    _, pq = _factors(b, 10)
     scorer = FactorScorer(16, gate=True)
     x = jnp.linspace(-1.0, 1.0, 32)
     sp = scorer.init(jax.random.PRNGKey(2), x, pq)
@@ -121,7 +126,8 @@ def test_a_gated_factor_adds_nothing_once_it_is_known():
     np.testing.assert_allclose(scorer.apply(sp, x, known[:, 2:3]), 0.0, atol=1e-7)
     net = make_network("belief", n_frames=10, belief_hidden=(32,), belief_head="gated",
                        belief_table=False)
-    params = net.init(jax.random.PRNGKey(0), state.obs)
+    params = jax.jit(net.init)(jax.random.PRNGKey(0), state.obs)
     assert set(params["params"]) == {"Dense_0", "Dense_1", "puck_scorer", "pair_scorer"}
-    q = np.asarray(net.apply(params, state.obs))
-    np.testing.assert_allclose(net.apply(params, state.obs, jnp.asarray(17)), q[17], rtol=1e-5)
+    apply = jax.jit(net.apply)
+    q = np.asarray(apply(params, state.obs))
+    np.testing.assert_allclose(apply(params, state.obs, jnp.asarray(17)), q[17], rtol=1e-5)
