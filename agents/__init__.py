@@ -1,6 +1,5 @@
-"""agents: the DQN agents of the task and the baselines they are measured against.
-
-Networks, replay, exploration, training, presets, evaluation, device sharding and the
-observer-driven planner. agents imports physim (the task and its engine), JAX, flax and optax,
-but nothing of ``experiments``: the command-line scripts sit on top of it.
+"""agents: the players of the task, one folder per family (``dqn``, ``mouse``, ``planning``),
+with what they share here (``evaluation``: playing games with a fixed policy; ``sharding``).
+agents imports physim, JAX, flax, optax and brax, never ``experiments``; the shared modules
+import no family, and no family imports another.
 """

@@ -30,7 +30,7 @@ Nothing is padded: padding would add episodes and change the run. With several p
 (``jax.distributed``) every device must take part: if d < the global device count the state
 is replicated over all devices instead (correct, every device computing the same thing).
 
-The planner (:mod:`agents.planner`) shards its candidate actions the same way
+The planner (:mod:`agents.planning.planner`) shards its candidate actions the same way
 (:func:`planner_mesh`): d = the largest divisor of the candidates per physics call.
 """
 

@@ -6,9 +6,9 @@
 Both are timed on the same machine, in one process, on the state of test game 0 after its
 passive window: the policy alone (``act`` of :func:`agents.evaluation.greedy_policy`, one
 game, jitted: the network's forward pass and the argmax) and the planner's scoring alone
-(:func:`agents.planner.plan` for one game at K truths and C candidates, jitted: C x K x
+(:func:`agents.planning.planner.plan` for one game at K truths and C candidates, jitted: C x K x
 (H + 1) simulated worlds). With ``--search N`` the network's search policy
-(:func:`agents.search.search_policy`: its N best actions simulated over M hypotheses, N x (M +
+(:func:`agents.planning.search.search_policy`: its N best actions simulated over M hypotheses, N x (M +
 1) worlds) is timed the same way, network included (``search_s``). Each is compiled and run once first, then timed ``repeats`` times
 (medians are reported; these machines are noisy). Without ``--run`` the belief network is
 timed at fresh parameters (its cost does not depend on their values). Prints one JSON line
@@ -27,8 +27,10 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-from agents import dqn, evaluation, planner, search
-from agents.config import TrainConfig, default_preset, make_config, make_env
+from agents.dqn import learner
+from agents import evaluation
+from agents.planning import planner, search
+from agents.dqn.config import TrainConfig, default_preset, make_config, make_env
 from experiments import runs
 from physim import observer as O
 from physim.observer import TARGETS
@@ -112,7 +114,7 @@ def main(argv=None):
                               hypotheses=args.hypotheses, n_frames=args.frames)
         except ValueError as e:
             ap.error(str(e))
-        ts = dqn.create_train_state(cfg, jax.random.PRNGKey(0),
+        ts = learner.create_train_state(cfg, jax.random.PRNGKey(0),
                                     make_env(cfg, "test").observation_size)
     policy = evaluation.greedy_policy(ts.apply_fn, ts.params)
     try:

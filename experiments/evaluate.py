@@ -12,7 +12,7 @@
 The first plays the greedy policy of the trained run in DIR (its last checkpoint; several runs
 of one configuration, e.g. the seeds of ``train --seeds K``, share one compiled program); the second
 plays uniformly random actions; the third the greedy expected-information-gain planner
-(``agents.planner``: K truths per candidate, C candidate actions per step). Writes
+(``agents.planning.planner``: K truths per candidate, C candidate actions per step). Writes
 ``OUT/eval.jsonl`` (OUT defaults to DIR; only with a single run), one line per game:
 condition, actions, target_bits and mismatched_bits (lists, one entry per action),
 nearest_start and nearest_end (the distance from the controlled puck to its nearest other
@@ -20,7 +20,7 @@ puck at the start and end of each action; null when no puck is controlled), done
 solved; then prints a one-line JSON summary per run. Usage errors exit with code 2.
 
 ``--search N`` plays a trained Q-network run (the belief agent's, for example) with
-:func:`agents.search.search_policy` instead of its greedy argmax: the network's N best actions,
+:func:`agents.planning.search.search_policy` instead of its greedy argmax: the network's N best actions,
 each simulated over the M most probable hypotheses (``--search-hypotheses``, default 32) with
 the most probable one as the truth, the best by that expected gain played. Its games go to
 ``DIR/search/eval.jsonl`` (or ``OUT/eval.jsonl``), so the greedy games in ``DIR/eval.jsonl``
@@ -30,9 +30,9 @@ The free-mouse task (docs/mouse.md): a ``--run`` of ``experiments.train_mouse`` 
 config.json says ``"kind": "mouse_ppo"``) plays brax's deterministic policy of its latest
 checkpoint on the mouse task; ``--model random_mouse`` plays uniform actions in [-1, 1]^3
 (seeded by ``--seed``); ``--model scripted_mouse`` the hand-written controller of
-:mod:`agents.mouse_scripted` (grab the nearest puck, fling it past the farthest, release
+:mod:`agents.mouse.scripted` (grab the nearest puck, fling it past the farthest, release
 within ``--near`` metres of it; ``--past``: how far past it to aim; ``--aim uncertain``:
-choose both pucks by what is least known of the task's property instead). Their rows (``agents.mouse_evaluation.game_records``) have
+choose both pucks by what is least known of the task's property instead). Their rows (``agents.mouse.evaluation.game_records``) have
 condition, actions ([vx, vy, button] per window), held, target_bits, mismatched_bits (per
 10-frame window), done_step (windows), done_frame (interaction frames until 95%, or 960) and
 solved.
@@ -48,9 +48,11 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from agents import (evaluation, mouse_evaluation, mouse_ppo, mouse_scripted, planner, search,
-                    training)
-from agents.config import TrainConfig, make_config, make_env, training_env
+from agents import evaluation
+from agents.dqn import training
+from agents.mouse import evaluation as mouse_evaluation, ppo as mouse_ppo, scripted as mouse_scripted
+from agents.planning import planner, search
+from agents.dqn.config import TrainConfig, make_config, make_env, training_env
 from experiments import runs
 from physim.conditions import SPLITS
 from physim.observer import TARGETS
@@ -134,16 +136,16 @@ def main(argv=None):
                     default=planner.PlannerConfig.truths, help="with --model eig")
     ap.add_argument("--search", type=int, metavar="N",
                     help="with --run: play the network's N best actions by a simulation over "
-                         "the most probable hypotheses (agents.search) instead of its argmax")
+                         "the most probable hypotheses (agents.planning.search) instead of its argmax")
     ap.add_argument("--search-hypotheses", type=int, metavar="M",
                     default=search.SearchConfig.hypotheses,
                     help="with --search: hypotheses simulated per proposal")
     ap.add_argument("--near", type=float, default=None,
                     help="with --model scripted_mouse: release within this many metres "
-                         "(default: agents.mouse_scripted.default_settings)")
+                         "(default: agents.mouse.scripted.default_settings)")
     ap.add_argument("--past", type=float, default=None,
                     help="with --model scripted_mouse: aim this many metres past the target "
-                         "(default: agents.mouse_scripted.default_settings)")
+                         "(default: agents.mouse.scripted.default_settings)")
     ap.add_argument("--aim", choices=mouse_scripted.AIMS, default="far",
                     help="with --model scripted_mouse: fling at the farthest puck, or pick "
                          "the pucks by what is least known of the task's property")

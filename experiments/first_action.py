@@ -6,7 +6,7 @@
 For each condition of the split, at the episode's first decision (the state after the
 passive window, where every game of a condition starts from the same belief), it scores
 ``--actions`` actions drawn at random, plus each run's greedy choice, with the planner's
-expected target gain (:func:`agents.planner.expected_gains`, ``--truths`` K truths drawn from
+expected target gain (:func:`agents.planning.planner.expected_gains`, ``--truths`` K truths drawn from
 the belief, the same truths for every action), and reports per condition and pooled:
 
 * ``spearman``: the rank correlation of the run's Q-values with those gains over the random
@@ -34,8 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 from scipy import stats
 
-from agents import planner
-from agents.config import make_env
+from agents.planning import planner
+from agents.dqn.config import make_env
 from experiments import runs
 from experiments.evaluate import load_train_state
 from physim import observer as O

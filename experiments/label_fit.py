@@ -6,7 +6,7 @@
 The runs must have been trained with labelled actions (``--set label_actions=M``, usually with
 ``label_hypotheses`` and ``label_top``): their replay buffers then hold, for every state the
 run visited in the steps still there, M actions with their labels
-(:func:`agents.training.labelled_groups`). The probe pools those states over the runs, holds
+(:func:`agents.dqn.training.labelled_groups`). The probe pools those states over the runs, holds
 out a random ``--holdout`` share of them, and fits a *fresh* network of the runs' config
 (changed by ``--set``, e.g. ``--set belief_head=sense``) to the labels of the others with Adam
 (the config's learning rate), 16 states x M labels per step. Every ``--steps`` / 6 steps it
@@ -44,8 +44,8 @@ import numpy as np
 import optax
 from scipy import stats
 
-from agents import dqn, training
-from agents.factor_features import factor_features
+from agents.dqn import learner, training
+from agents.dqn.factor_features import factor_features
 from experiments import runs
 from experiments.evaluate import load_carry
 from experiments.train import parse_sets
@@ -72,7 +72,7 @@ def top_regret(q, labels) -> float:
 def pull_score(obs, actions, frames_size: int, n_frames: int):
     """A one-line hand-made score to compare a network with: the grabbed puck's mass entropy
     times the cursor's distance from it (how hard the action throws what is unknown;
-    :mod:`agents.factor_features`). obs [S, D], actions [S, K] -> [S, K] (0 for no grab)."""
+    :mod:`agents.dqn.factor_features`). obs [S, D], actions [S, K] -> [S, K] (0 for no grab)."""
     def one(o, a):
         pucks, _ = factor_features(o[frames_size:], n_frames, a)        # [K, 1, 4, F]
         return jnp.sum(pucks[:, 0, :, 0] * pucks[:, 0, :, 2], -1)
@@ -88,7 +88,7 @@ def fit(cfg, obs_size: int, obs, actions, labels, fitted, held_out, uniform: sli
     a report row every ``steps`` // 6 steps (at least every step)."""
     if loss not in LOSSES:
         raise ValueError(f"unknown loss {loss!r}: expected one of {LOSSES}")
-    ts = dqn.create_train_state(cfg, jax.random.PRNGKey(seed), obs_size)
+    ts = learner.create_train_state(cfg, jax.random.PRNGKey(seed), obs_size)
     apply, tx = ts.apply_fn, optax.adam(cfg.learning_rate)
 
     def q_of(params, o, a):  # o [B, D], a [B, M] -> [B, M]

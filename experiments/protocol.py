@@ -24,8 +24,8 @@ import sys
 import time
 from pathlib import Path
 
-from agents.config import PRESETS
-from agents.networks import MODELS, PAPER_MODELS
+from agents.dqn.config import PRESETS
+from agents.dqn.networks import MODELS, PAPER_MODELS
 from experiments import runs, stats
 from experiments.workers import run_module, run_pool
 from physim.observer import TARGETS

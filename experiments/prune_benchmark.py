@@ -53,8 +53,8 @@ def _env_pair(env):
 
 
 def bench_train(args) -> dict:
-    from agents import training
-    from agents.config import make_config, make_env
+    from agents.dqn import training
+    from agents.dqn.config import make_config, make_env
 
     overrides = dict(task=args.task, hypotheses=args.hypotheses)
     if args.chunk_episodes:
@@ -93,7 +93,7 @@ def _policy(args, env, trained):
     if args.policy == "random":
         return evaluation.random_policy()
     if args.policy == "eig":
-        from agents.planner import eig_policy
+        from agents.planning.planner import eig_policy
         return eig_policy(env)
     return trained
 
@@ -117,7 +117,7 @@ def _trace(env, games, conditions):
 
 def bench_games(args) -> dict:
     from agents import evaluation
-    from agents.config import make_config, make_env
+    from agents.dqn.config import make_config, make_env
 
     trained = None
     if args.policy == "run":  # a trained network, on the environment of its run
@@ -177,7 +177,7 @@ def alive_counts(args) -> dict:
     """Mean alive hypotheses before each of the first 10 actions (games still playing) at
     margins 20, 24, 25 and 30 nats, under the full observer and ``--policy random``."""
     from agents import evaluation
-    from agents.config import make_config, make_env
+    from agents.dqn.config import make_config, make_env
 
     cfg = make_config("paper", task=args.task, hypotheses=args.hypotheses)
     env = _env_pair(make_env(cfg, args.split))[1]

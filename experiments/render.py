@@ -9,7 +9,7 @@
 
 ``--run`` plays the greedy policy of the trained run in DIR (its latest checkpoint, as
 ``experiments.evaluate`` does); ``--model`` plays uniformly random actions or the greedy EIG
-planner (``agents.planner``, default settings) on the ``paper`` environment of ``--task``.
+planner (``agents.planning.planner``, default settings) on the ``paper`` environment of ``--task``.
 One game is played on condition K of the split (default test): the passive window, then up
 to 24 actions until the episode is done.
 
@@ -37,7 +37,7 @@ with --model, a condition out of range, an unknown extension, ...) exit with cod
 
 The free-mouse task (docs/mouse.md): ``--run`` of an ``experiments.train_mouse`` run (brax's
 deterministic policy), ``--model random_mouse`` (uniform actions in [-1, 1]^3) or
-``--model scripted_mouse`` (:mod:`agents.mouse_scripted` at its defaults, ``--aim``) draws the
+``--model scripted_mouse`` (:mod:`agents.mouse.scripted` at its defaults, ``--aim``) draws the
 game the same way, one segment per 10-frame window (segment 0: the passive window's last 10
 frames, the first observation), the held puck as the controlled one, and the window's
 velocity and button in the title.
@@ -256,7 +256,7 @@ def _mouse_programs(env, act):
 def play_mouse_game(env, policy, condition: int, key, label: str = "",
                     split: str = "") -> Game:
     """Play one mouse game of ``condition`` (a :class:`physim.mouse.MouseEnv`) with ``policy``
-    (an :class:`agents.mouse_evaluation.MousePolicy`), one jitted window at a time until
+    (an :class:`agents.mouse.evaluation.MousePolicy`), one jitted window at a time until
     done (at most 96 windows); segments are windows."""
     import jax
     import jax.numpy as jnp
@@ -579,7 +579,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--model", choices=MODELS, help="a policy without a run")
     ap.add_argument("--task", choices=TARGETS, help="with --model")
     ap.add_argument("--aim", choices=("far", "uncertain"), default="far",
-                    help="with --model scripted_mouse (agents.mouse_scripted.AIMS)")
+                    help="with --model scripted_mouse (agents.mouse.scripted.AIMS)")
     ap.add_argument("--hypotheses", default=None, help="with --model: 'reference' (default) "
                     "or 'small:MxF'")
     ap.add_argument("--frames", type=int, default=None, help="with --model: frames per action "
@@ -596,7 +596,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _config(ap, args):
     """The TrainConfig (and run dir or None) from the arguments; usage errors exit 2."""
-    from agents.config import TrainConfig, make_config
+    from agents.dqn.config import TrainConfig, make_config
 
     if (args.run is None) == (args.model is None):
         ap.error("give exactly one of --run DIR or --model {random,eig}")
@@ -641,7 +641,7 @@ def _mouse_game(ap, args) -> Game:
     """The mouse game of ``--run`` (a mouse run) or ``--model random_mouse`` /
     ``scripted_mouse``; usage errors
     exit 2 before anything is compiled."""
-    from agents import mouse_evaluation, mouse_ppo
+    from agents.mouse import evaluation as mouse_evaluation, ppo as mouse_ppo
 
     if args.out.suffix.lower() not in EXTENSIONS:
         ap.error(f"--out: unknown extension {args.out.suffix!r} (expected .mp4 or .gif)")
@@ -669,7 +669,7 @@ def _mouse_game(ap, args) -> Game:
         except ValueError as e:
             ap.error(str(e))
         if args.model == "scripted_mouse":
-            from agents.mouse_scripted import scripted_mouse_policy
+            from agents.mouse.scripted import scripted_mouse_policy
 
             policy = scripted_mouse_policy(aim=args.aim, task=args.task)
             label = f"scripted mouse (aim {args.aim})"
@@ -686,7 +686,7 @@ def _mouse_game(ap, args) -> Game:
 def main(argv: Optional[list] = None) -> int:
     ap = _parser()
     args = ap.parse_args(argv)
-    from agents.mouse_ppo import is_mouse_run
+    from agents.mouse.ppo import is_mouse_run
 
     mouse_model = args.model in ("random_mouse", "scripted_mouse")
     if mouse_model or (args.run is not None and args.model is None and is_mouse_run(args.run)):
@@ -694,7 +694,7 @@ def main(argv: Optional[list] = None) -> int:
         return _write(args, game)
     cfg = _config(ap, args)
 
-    from agents.config import make_env
+    from agents.dqn.config import make_env
 
     _check_condition(ap, args)  # usage errors before the env is built (seconds)
     if args.run is not None:
@@ -707,7 +707,7 @@ def main(argv: Optional[list] = None) -> int:
         label = f"{cfg.model} (greedy)"
     env = make_env(cfg, args.split)
     if args.model == "eig":
-        from agents.planner import eig_policy
+        from agents.planning.planner import eig_policy
 
         policy, label = eig_policy(env), "EIG planner"
     elif args.model is not None:

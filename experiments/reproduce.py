@@ -7,7 +7,7 @@
 Trains the paper's three models (MLP, MLP + target network, RQN) and the belief-aware agent
 (model ``belief``, its own preset and budget) on both tasks (``experiments.train``, one
 process per model and task, J at a time, all seeds of one in one vmapped program), plays each
-greedy policy, random actions and the EIG planner (``agents.planner``) on the 20 test
+greedy policy, random actions and the EIG planner (``agents.planning.planner``) on the 20 test
 conditions, times one decision of the belief network against the planner's scoring
 (``experiments.decision_cost``; ``--full`` or ``--decision-cost``), and writes into DIR:
 
@@ -52,8 +52,8 @@ import time
 from pathlib import Path
 from typing import Optional
 
-from agents.config import PRESETS, default_episodes, default_preset
-from agents.networks import PAPER_MODELS, program_model
+from agents.dqn.config import PRESETS, default_episodes, default_preset
+from agents.dqn.networks import PAPER_MODELS, program_model
 from experiments import figures, findings, report, runs
 from experiments.workers import run_module, run_pool
 from physim.observer import TARGETS
@@ -89,12 +89,12 @@ class Scale:
     n_frames: int = 40
     chunk_episodes: Optional[int] = None
     # the belief-aware agent (model "belief", its own preset) and its training episodes
-    # (None: the belief preset's default, agents.config.default_episodes)
+    # (None: the belief preset's default, agents.dqn.config.default_episodes)
     belief: bool = True
     belief_episodes: Optional[int] = None
     # time one decision of the belief network against the planner's scoring (--full)
     decision_cost: bool = True
-    # the belief runs also play their test games with agents.search: the network's this many
+    # the belief runs also play their test games with agents.planning.search: the network's this many
     # best actions simulated over SEARCH_HYPOTHESES hypotheses (0: not)
     search: int = SEARCH_PROPOSALS
 
@@ -283,7 +283,7 @@ def run_jobs(out: Path, scale: Scale, jobs: int, progress: bool = True,
 
 def job_family(fn, name) -> str:
     """The jobs that share compiled programs: a model's training and evaluation programs
-    (both tasks, and the plain MLP with MLP + target: :func:`agents.networks.program_model`),
+    (both tasks, and the plain MLP with MLP + target: :func:`agents.dqn.networks.program_model`),
     a baseline policy's play program (both tasks), the decision-cost jobs."""
     if fn is train_job:
         return f"train {program_model(name)}"
@@ -351,7 +351,7 @@ def draw_figures(out: Path, metrics: dict, games: dict, threshold: float) -> dic
 
 def analyse(out: Path, scale: Scale, settings: dict) -> dict:
     """Figures, stats.json and report.md from the records in ``out``."""
-    from agents.config import make_config, make_env
+    from agents.dqn.config import make_config, make_env
 
     metrics, games = load_records(out, scale)
     cfg = make_config("paper", hypotheses=scale.hypotheses, n_frames=scale.n_frames)
@@ -415,7 +415,7 @@ def main(argv=None):
                          f"{QUICK_BELIEF_EPISODES}; full: its preset's default)")
     ap.add_argument("--no-belief", action="store_true", help="skip the belief agent")
     ap.add_argument("--no-search", action="store_true",
-                    help="do not play the belief runs with search (agents.search)")
+                    help="do not play the belief runs with search (agents.planning.search)")
     ap.add_argument("--decision-cost", action="store_true",
                     help="time the belief network's decision against the planner's (always "
                          "in --full)")
@@ -457,7 +457,7 @@ def main(argv=None):
     if args.out.exists() and not args.out.is_dir():
         ap.error(f"--out {args.out} exists and is not a directory")
     try:  # a bad hypothesis space or frame count fails here, before any job starts
-        from agents.config import make_config
+        from agents.dqn.config import make_config
         make_config(scale.preset, hypotheses=scale.hypotheses, n_frames=scale.n_frames)
     except ValueError as e:
         ap.error(str(e))

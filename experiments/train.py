@@ -48,10 +48,11 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
-from agents.config import (PRESETS, TrainConfig, default_episodes, default_preset,
+from agents.dqn.config import (PRESETS, TrainConfig, default_episodes, default_preset,
                            make_config, training_env)
-from agents.networks import MODELS
-from agents import sharding, training
+from agents.dqn.networks import MODELS
+from agents import sharding
+from agents.dqn import training
 from experiments import runs
 from physim.observer import TARGETS
 

@@ -5,7 +5,7 @@
 
 Runs ``brax.training.agents.ppo.train.train``, imported and unchanged, on
 ``physim_<task>_mouse`` (:class:`physim.mouse.MouseEnv`, the train split) with the settings
-of :class:`agents.mouse_ppo.MousePPOConfig`. ``--episodes N`` trains on N x 96 windows (the
+of :class:`agents.mouse.ppo.MousePPOConfig`. ``--episodes N`` trains on N x 96 windows (the
 windows of N full-length games; games that end sooner leave room for more of them);
 ``--timesteps W`` on W windows; neither: the default budget (1,572,864 windows on
 ``small:8x8``, 16,384 full-length games), the one measured in docs/mouse.md. brax rounds the budget up to whole
@@ -33,7 +33,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from agents.mouse_ppo import MousePPOConfig, make_env, network_factory, ppo_kwargs
+from agents.mouse.ppo import MousePPOConfig, make_env, network_factory, ppo_kwargs
 from experiments import runs
 from physim.mouse import ACTION_SIZE, MAX_WINDOWS
 from physim.observer import TARGETS

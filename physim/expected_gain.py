@@ -7,7 +7,7 @@ expected reward is
 
     G(a) = sum_h p(h) * [ H_target(p) - H_target(p_{a,h}) ],
 
-the greedy planner's score (:mod:`agents.planner`). A learner regressing on the realized
+the greedy planner's score (:mod:`agents.planning.planner`). A learner regressing on the realized
 reward sees one noisy sample of G per transition; this module estimates G for the action that
 was taken, from the worlds the observer simulated for it, so that a learner can regress on a
 lower-variance target (the same mean: a Rao-Blackwellised reward).

@@ -105,16 +105,8 @@ def _free_compiled_programs():
 
 @pytest.fixture(scope="session")
 def reference_dir() -> Path:
-    """The reference test vectors: $PHYSIM_REFERENCE_DIR, else <repo>/../shared/reference."""
-    override = os.environ.get("PHYSIM_REFERENCE_DIR")
-    path = Path(override) if override else REPO_ROOT.parent / "shared" / "reference"
-    if not (path / "hypotheses.json").is_file() or not (path / "conditions.json").is_file():
-        pytest.fail(
-            f"reference vectors not found in {path} (need hypotheses.json and conditions.json); "
-            "set PHYSIM_REFERENCE_DIR to the folder that holds them",
-            pytrace=False,
-        )
-    return path
+    """The reference test vectors, ``tests/data/`` (its README says where they come from)."""
+    return REPO_ROOT / "tests" / "data"
 
 
 # Property tests draw the same examples on every run (same seed, same result; no CI flakes).

@@ -11,10 +11,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from agents import dqn, exploration, training
-from agents import replay as rb
-from agents.config import TrainConfig, make_config, make_env
-from agents.networks import MLPQNetwork, RQNetwork, make_network, uses_target_network
+from agents.dqn import learner, exploration, training
+from agents.dqn import replay as rb
+from agents.dqn.config import TrainConfig, make_config, make_env
+from agents.dqn.networks import MLPQNetwork, RQNetwork, make_network, uses_target_network
 
 TINY = dict(hypotheses="small:4x4", n_frames=10, chunk_episodes=1)
 
@@ -53,7 +53,7 @@ def test_optimistic_initialisation():
 def test_obs_norm_maps_each_feature_of_the_arena_to_unit_range():
     """obs_norm: per puck and frame, (m, phi, x, y) -> (m / 5, phi / pi - 1, x / 3 - 1, y / 2 - 1);
     a network with it equals the same parameters applied to the normalised observation."""
-    from agents.networks import normalize_obs
+    from agents.dqn.networks import normalize_obs
     feats = jnp.array([5.0, 2 * np.pi, 6.0, 4.0])  # fast, full turn, top-right corner
     obs = jnp.tile(feats, 160)  # [640]: 40 frames x 4 pucks x 4 features
     np.testing.assert_allclose(normalize_obs(obs), np.ones(640), rtol=1e-6)
@@ -117,8 +117,8 @@ def test_loss_falls_on_a_fixed_batch():
     batch = _transitions(16, jax.random.PRNGKey(0))
     for model in ("mlp_target", "rqn"):
         cfg = make_config("paper", model=model, learning_rate=1e-3, **TINY)
-        ts = dqn.create_train_state(cfg, jax.random.PRNGKey(1), 160)
-        step = jax.jit(lambda ts: dqn.update(cfg, ts, batch))
+        ts = learner.create_train_state(cfg, jax.random.PRNGKey(1), 160)
+        step = jax.jit(lambda ts: learner.update(cfg, ts, batch))
         losses = []
         for _ in range(150):
             ts, loss = step(ts)
@@ -139,11 +139,11 @@ def test_td_target_terminal_and_double_q():
     q = net.apply(params, obs)[jnp.arange(2), jnp.array([3, 5])]
     qb = net.apply(boot, nxt)
     want = np.mean((np.array([1.0 + 0.5 * qb[0].max(), 2.0]) - q) ** 2)
-    np.testing.assert_allclose(dqn.td_loss(cfg, params, boot, net.apply, batch), want, rtol=1e-5)
+    np.testing.assert_allclose(learner.td_loss(cfg, params, boot, net.apply, batch), want, rtol=1e-5)
     cfg2 = dataclasses.replace(cfg, double_q=True)
     a_star = int(jnp.argmax(net.apply(params, nxt[0])))
     want2 = np.mean((np.array([1.0 + 0.5 * qb[0, a_star], 2.0]) - q) ** 2)
-    np.testing.assert_allclose(dqn.td_loss(cfg2, params, boot, net.apply, batch), want2, rtol=1e-5)
+    np.testing.assert_allclose(learner.td_loss(cfg2, params, boot, net.apply, batch), want2, rtol=1e-5)
 
 
 def test_replay_is_circular():
@@ -161,11 +161,11 @@ def test_replay_is_circular():
 
 def test_plain_mlp_bootstraps_from_online_params():
     cfg = make_config("paper", model="mlp", **TINY)
-    ts = dqn.create_train_state(cfg, jax.random.PRNGKey(0), 160)
+    ts = learner.create_train_state(cfg, jax.random.PRNGKey(0), 160)
     ts = ts.replace(target_params=jax.tree.map(jnp.zeros_like, ts.params))
-    assert dqn.bootstrap_params(cfg, ts) is ts.params
+    assert learner.bootstrap_params(cfg, ts) is ts.params
     cfg_t = dataclasses.replace(cfg, model="mlp_target")
-    assert dqn.bootstrap_params(cfg_t, ts) is ts.target_params
+    assert learner.bootstrap_params(cfg_t, ts) is ts.target_params
 
 
 @pytest.mark.slow

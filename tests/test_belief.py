@@ -8,12 +8,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from agents import dqn, training
-from agents import replay as rb
-from agents.action_features import (N_FEATURES, N_NEAR_FEATURES, N_SENSE_FEATURES,
+from agents.dqn import learner, training
+from agents.dqn import replay as rb
+from agents.dqn.action_features import (N_FEATURES, N_NEAR_FEATURES, N_SENSE_FEATURES,
                                     action_features, n_features)
-from agents.config import TrainConfig, make_config, make_env, training_env
-from agents.networks import make_network
+from agents.dqn.config import TrainConfig, make_config, make_env, training_env
+from agents.dqn.networks import make_network
 from experiments import evaluate, train
 from experiments.runs import read_jsonl
 from physim import belief_obs, observer as O
@@ -92,7 +92,7 @@ def test_action_scorer_width_is_a_setting():
     """belief_action_hidden sets the width of the per-action scorer (the layers on
     W h + U phi(s, a)), and the network still scores one action as its row of all 645."""
     cfg = _tiny_cfg(belief_action_hidden=24)
-    ts = dqn.create_train_state(cfg, jax.random.PRNGKey(0), make_env(cfg).observation_size)
+    ts = learner.create_train_state(cfg, jax.random.PRNGKey(0), make_env(cfg).observation_size)
     widths = {leaf.shape[-1] for leaf in jax.tree_util.tree_leaves(ts.params) if leaf.ndim == 2}
     assert 24 in widths and 64 not in widths
     obs = jax.random.uniform(jax.random.PRNGKey(1), (3, make_env(cfg).observation_size))
@@ -275,8 +275,8 @@ def test_loss_falls_on_a_tiny_configuration():
     assert n >= 8
     batch = jax.tree_util.tree_map(lambda x: x[:n], carry.replay.data)
     assert float(jnp.std(batch.reward)) > 0.01
-    ts = dqn.create_train_state(cfg, jax.random.PRNGKey(1), env.observation_size)
-    update = jax.jit(lambda ts: dqn.update(cfg, ts, batch))
+    ts = learner.create_train_state(cfg, jax.random.PRNGKey(1), env.observation_size)
+    update = jax.jit(lambda ts: learner.update(cfg, ts, batch))
     losses = []
     for _ in range(150):
         ts, loss = update(ts)

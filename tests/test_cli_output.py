@@ -63,7 +63,7 @@ def test_unwritable_out_as_a_command(tmp_path):
 
 
 def test_no_upstream_import_noise():
-    code = "import physim.env, agents.training, experiments.train"
+    code = "import physim.env, agents.dqn.training, experiments.train"
     p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                        timeout=300)
     assert p.returncode == 0, p.stderr

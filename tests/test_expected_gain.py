@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from agents.config import make_config, make_env
+from agents.dqn.config import make_config, make_env
 from physim import expected_gain as G
 from physim import observer as O
 from physim.actions import N_ACTIONS, decode_action
@@ -140,7 +140,7 @@ def test_bad_truth_counts_are_refused():
 
 @pytest.mark.slow  # 120 s, the compile of a training chunk with the features program
 def test_training_on_expected_rewards_runs_and_is_reproducible():
-    from agents import training
+    from agents.dqn import training
     cfg = make_config("belief", task="mass", hypotheses="small:4x4", n_frames=N_FRAMES,
                       reward_target="expected", expected_truths=4, n_envs=2, batch_size=8,
                       updates_per_step=1, chunk_episodes=3, replay_capacity=64)
@@ -171,7 +171,7 @@ def test_unknown_reward_target_is_refused():
 def test_labelled_actions_enter_the_replay_with_their_expected_reward():
     """label_actions = 2: each step adds the E taken transitions and 2 E untaken ones,
     labelled with their expected reward (done = 1); the run is reproducible."""
-    from agents import training
+    from agents.dqn import training
     cfg = make_config("belief", task="force", hypotheses="small:4x4", n_frames=N_FRAMES,
                       label_actions=2, expected_truths=4, n_envs=2, batch_size=8,
                       updates_per_step=1, chunk_episodes=2, replay_capacity=256)

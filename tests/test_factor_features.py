@@ -6,10 +6,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from agents.action_features import action_features
-from agents.config import make_config, make_env
-from agents.factor_features import N_PAIR_FEATURES, N_PUCK_FEATURES, factor_features
-from agents.networks import FactorScorer, make_network
+from agents.dqn.action_features import action_features
+from agents.dqn.config import make_config, make_env
+from agents.dqn.factor_features import N_PAIR_FEATURES, N_PUCK_FEATURES, factor_features
+from agents.dqn.networks import FactorScorer, make_network
 from physim.actions import action_path, eased_kind, encode_action
 from physim.hypotheses import FORCE_PAIRS
 

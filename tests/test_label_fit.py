@@ -1,5 +1,5 @@
 """The offline label probe (experiments/label_fit.py) and the replay layout it reads
-(agents.training.labelled_groups)."""
+(agents.dqn.training.labelled_groups)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from agents import replay as rb
-from agents import training
-from agents.config import make_config, make_env
+from agents.dqn import replay as rb
+from agents.dqn import training
+from agents.dqn.config import make_config, make_env
 from experiments import label_fit
 from physim.actions import N_ACTIONS, N_OBJECTS
 

@@ -105,12 +105,12 @@ def test_every_package_states_its_rule():
     ("physim/physics/forces.py", "from . import state", True),
     ("physim/physics/forces.py", "from .. import env", False),
     ("physim/physics/forces.py", "from physim.physics import state", True),
-    ("physim/env.py", "def f():\n    import agents.dqn", False),
+    ("physim/env.py", "def f():\n    import agents.dqn.learner", False),
     ("physim/env.py", "from physim.physics.config import WorldConfig", True),
     ("physim/env.py", "import importlib\nimportlib.import_module('experiments.train')", False),
     ("agents/dqn.py", "from experiments import runs", False),
     ("agents/dqn.py", "from physim.observer import TARGETS", True),
-    ("experiments/train.py", "from agents.dqn import QTrainState", True),
+    ("experiments/train.py", "from agents.dqn.learner import QTrainState", True),
 ])
 def test_checker_catches_a_forbidden_import(tmp_path, layer_file, line, allowed):
     for _, folder in LAYERS:

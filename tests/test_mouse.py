@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from physim._brax import brax
-from agents.mouse_ppo import MousePPOConfig, is_mouse_run, make_env
-from agents.mouse_scripted import scripted_mouse_policy
+from agents.mouse.ppo import MousePPOConfig, is_mouse_run, make_env
+from agents.mouse.scripted import scripted_mouse_policy
 from physim import observer as O
 from physim.actions import encode_action
 from physim.mouse import (ACTION_SIZE, MAX_CURSOR_SPEED, MAX_WINDOWS, MouseEnv, clean_action,
@@ -129,7 +129,7 @@ def test_grab_hold_release(env, step):
 
 
 def test_scripted_controller_grabs_flings_and_releases(env, step):
-    """agents.mouse_scripted: onto the nearest puck (where it will be), grab it, fling it at
+    """agents.mouse.scripted: onto the nearest puck (where it will be), grab it, fling it at
     the farthest one (button down), release once it is within ``near`` of it."""
     act = scripted_mouse_policy(near=0.5, past=3.0).act
     s = env.reset_to(2)
@@ -185,7 +185,7 @@ def test_uncertain_aim_picks_the_pucks_by_the_belief(env):
     """aim="uncertain": the puck (pair) whose mass (force) is least known is grabbed, and
     the held puck is flung past the least known other (its least known partner); with
     "frames" alone it refuses. The defaults are the task's (default_settings)."""
-    from agents.mouse_scripted import default_settings
+    from agents.mouse.scripted import default_settings
 
     s = env.reset_to(2)
     frames = np.asarray(s.obs)[:160].reshape(10, 4, 4)
@@ -307,7 +307,7 @@ def test_networks_clip_normalised_inputs():
     policy up later: the normalised inputs are clipped to +-obs_clip."""
     from brax.training.acme import running_statistics
 
-    from agents.mouse_ppo import network_factory
+    from agents.mouse.ppo import network_factory
 
     key = jax.random.PRNGKey(0)
     norm = running_statistics.init_state(jax.ShapeDtypeStruct((6,), jnp.float32))
@@ -331,11 +331,11 @@ def test_networks_clip_normalised_inputs():
 
 
 def test_residual_policy_starts_at_the_scripted_controller(env):
-    """residual="scripted": the first policy's mean is atanh(0.95 x agents.mouse_scripted's
+    """residual="scripted": the first policy's mean is atanh(0.95 x agents.mouse.scripted's
     action) plus a small MLP output (its head at 0.01 x brax's init), its std about 0.31."""
     from brax.training.acme import running_statistics
 
-    from agents.mouse_ppo import RESIDUAL_STD_OFFSET, network_factory
+    from agents.mouse.ppo import RESIDUAL_STD_OFFSET, network_factory
 
     norm = running_statistics.init_state(
         jax.ShapeDtypeStruct((env.observation_size,), jnp.float32))
@@ -370,7 +370,7 @@ def test_physical_residual_inputs_hide_the_belief_block_from_the_mlp(env):
     and the controller still reads the whole observation."""
     from brax.training.acme import running_statistics
 
-    from agents.mouse_ppo import network_factory, physical_inputs
+    from agents.mouse.ppo import network_factory, physical_inputs
 
     keep = physical_inputs()
     assert keep.shape == (env.observation_size,) and int(keep.sum()) == 200
@@ -418,7 +418,7 @@ def test_networks_feed_unvaried_inputs_as_zero():
     it normalised to 0) is fed as 0 whatever its value; the others pass as normalised."""
     from brax.training.acme import running_statistics
 
-    from agents.mouse_ppo import network_factory
+    from agents.mouse.ppo import network_factory
 
     norm = running_statistics.init_state(jax.ShapeDtypeStruct((6,), jnp.float32))
     norm = norm.replace(mean=norm.mean.at[2].set(0.25), std=norm.std.at[2].set(1e-6))

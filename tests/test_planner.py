@@ -14,8 +14,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from agents import evaluation, planner as P
-from agents.config import make_config, make_env
+from agents import evaluation
+from agents.planning import planner as P
+from agents.dqn.config import make_config, make_env
 from physim import observer as O
 from physim.actions import N_ACTIONS, decode_action, encode_action
 from physim.physics.state import PuckState

@@ -133,9 +133,9 @@ def test_render_scripted_mouse_game(tmp_path, capsys):
     10-frame window, and the game is the one experiments.evaluate's player records."""
     import jax
 
-    from agents import mouse_evaluation
-    from agents.mouse_ppo import MousePPOConfig, make_eval_env
-    from agents.mouse_scripted import AIMS, scripted_mouse_policy
+    from agents.mouse import evaluation as mouse_evaluation
+    from agents.mouse.ppo import MousePPOConfig, make_eval_env
+    from agents.mouse.scripted import AIMS, scripted_mouse_policy
 
     out = tmp_path / "mouse.gif"
     info = _run(["--model", "scripted_mouse", "--aim", "uncertain", "--task", "force",
@@ -156,7 +156,7 @@ def test_render_scripted_mouse_game(tmp_path, capsys):
 def test_play_game_matches_the_evaluation(tmp_path):
     """The rendered game is the game agents.evaluation plays (same policy key handling aside):
     the beliefs start uniform, the bits add up and the positions are the observations'."""
-    from agents.config import make_config, make_env
+    from agents.dqn.config import make_config, make_env
     from agents.evaluation import random_policy
     import jax
 
@@ -201,10 +201,10 @@ def test_usage_errors_exit_2_before_any_compile(argv, tmp_path, monkeypatch, cap
     out = tmp_path / "x.gif"
     monkeypatch.setattr(render, "play_game", lambda *a, **k: pytest.fail("played a game"))
     # and before any environment is built (a reference env's reset table takes seconds)
-    import agents.config
-    import agents.mouse_ppo
-    monkeypatch.setattr(agents.config, "make_env", lambda *a, **k: pytest.fail("built an env"))
-    monkeypatch.setattr(agents.mouse_ppo, "make_eval_env",
+    import agents.dqn.config
+    import agents.mouse.ppo
+    monkeypatch.setattr(agents.dqn.config, "make_env", lambda *a, **k: pytest.fail("built an env"))
+    monkeypatch.setattr(agents.mouse.ppo, "make_eval_env",
                         lambda *a, **k: pytest.fail("built an env"))
     argv = [str(run) if a == "RUN" else a for a in argv]
     with pytest.raises(SystemExit) as e:

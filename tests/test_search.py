@@ -14,9 +14,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from agents import planner as P
-from agents import search as S
-from agents.config import make_config, make_env
+from agents.planning import planner as P
+from agents.planning import search as S
+from agents.dqn.config import make_config, make_env
 from physim import observer as O
 from physim._brax import State
 from physim.actions import N_ACTIONS
@@ -116,9 +116,9 @@ def test_subset_labels_are_the_search_scores_of_the_drawn_actions(env):
     ones with their search score over the M most probable hypotheses of that episode's
     belief (done = 1, the state's own observation), all of a state's actions in one
     simulation."""
-    from agents import exploration
-    from agents import replay as rb
-    from agents import training
+    from agents.dqn import exploration
+    from agents.dqn import replay as rb
+    from agents.dqn import training
 
     m = SUBSET.hypotheses
     cfg = make_config("belief", task="mass", hypotheses="small:4x4", n_frames=N_FRAMES,

@@ -161,8 +161,9 @@ def test_cli_vmapped_seeds_two_devices_match_one(tmp_path, extra, axis, shard):
 
 PLANNER_SCRIPT = r"""
 import json, jax, jax.numpy as jnp, numpy as np
-from agents import planner as P, sharding
-from agents.config import make_config, make_env
+from agents.planning import planner as P
+from agents import sharding
+from agents.dqn.config import make_config, make_env
 from agents.evaluation import play
 env = make_env(make_config("paper", hypotheses="small:4x4", n_frames=10), "test")
 one = P.eig_policy(env, top_k=2, n_candidates=4, devices=jax.devices()[:1])

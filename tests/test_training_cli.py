@@ -14,8 +14,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from agents import training
-from agents.config import make_config, make_env
+from agents.dqn import training
+from agents.dqn.config import make_config, make_env
 from experiments import evaluate, reproduce, train
 from experiments.runs import read_jsonl
 

@@ -14,7 +14,7 @@ JSON (``DIR/config.json``). Three presets:
   per step rewards an informative action. With 0.5 the immediate information gain dominates
   the value, which is what separates actions (see docs/agents.md for the measurements).
 * ``belief``: the belief-aware network (model ``belief``,
-  :class:`agents.networks.BeliefQNetwork` with the per-puck and per-pair head ``"gated"``
+  :class:`agents.dqn.networks.BeliefQNetwork` with the per-puck and per-pair head ``"gated"``
   and no per-action table) on
   ``PhysimEnv(observation="frames+belief")``; 16 parallel episodes, the ``fast`` replay,
   8 minibatch updates per environment step, Adam 1e-3 and gamma = 0: each action
@@ -41,7 +41,7 @@ from typing import Optional
 
 import numpy as np
 
-from agents.networks import BELIEF_HEADS, MODELS
+from agents.dqn.networks import BELIEF_HEADS, MODELS
 from physim.observer import TARGETS
 
 PRESETS = ("paper", "fast", "belief")
@@ -68,9 +68,9 @@ class TrainConfig:
     belief_width: int = 256
     belief_layers: int = 2
     belief_frames: bool = False
-    belief_head: str = "actions"  # agents.networks.BELIEF_HEADS
+    belief_head: str = "actions"  # agents.dqn.networks.BELIEF_HEADS
     # the per-action advantage table A_joint (False: the "actions" / "near" / "sense" /
-    # "factors" head scores an action by its features alone; agents.networks.BeliefQNetwork)
+    # "factors" head scores an action by its features alone; agents.dqn.networks.BeliefQNetwork)
     belief_table: bool = True
     # width of the per-action scorer of the "actions" / "near" / "sense" / "factors" heads
     # (the MLP on W h + U phi(s, a), and the "factors" head's per-factor MLPs)
@@ -93,7 +93,7 @@ class TrainConfig:
     # give. Each costs one more observer step. Needs gamma = 0 and replay.
     label_actions: int = 0
     # how labelled actions are scored: 0 = as above; M > 0 = the search's score
-    # (agents.search.subset_gains): all of a state's labelled actions simulated at once over
+    # (agents.planning.search.subset_gains): all of a state's labelled actions simulated at once over
     # its M most probable hypotheses, the most probable as the truth, so a label costs
     # M + 1 worlds instead of the alive hypotheses (the search plays with that score)
     label_hypotheses: int = 0

@@ -31,7 +31,7 @@ What it approximates (PlannerConfig):
   information and is not provably >= 0; measured, it is (the exact G over 6 states x 645
   actions below was >= 0.0034 bits; the tests check >= -1e-5 on a 4 x 4 space).
 
-Measured error, against K = H and all 645 actions (``python -m agents.planner
+Measured error, against K = H and all 645 actions (``python -m agents.planning.planner
 hypotheses=small:8x8 task=mass frames=40``, i.e. :func:`measure_error`: H = 64, 40-frame actions,
 resync 10, 3 test conditions x {0, 2} random warm-up actions = 6 states, 50 draws each of the
 truth tie-breaks / samples and candidate subsets; the exact best gain averages 1.375 bits).
@@ -343,7 +343,7 @@ def measure_error(hypotheses: str = "small:8x8", task: str = "mass", n_frames: i
     (G(a*) - G(chosen), bits; a* the exact best of all 645), ``optimism`` (predicted minus
     exact gain of the chosen action), and the exact best gain ``best`` for scale.
     """
-    from agents.config import make_config, make_env
+    from agents.dqn.config import make_config, make_env
 
     env = make_env(make_config("paper", task=task, hypotheses=hypotheses, n_frames=n_frames),
                    "test")

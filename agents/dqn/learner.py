@@ -19,8 +19,8 @@ import optax
 from flax import struct
 from flax.training import train_state
 
-from agents.networks import make_network, uses_target_network
-from agents.replay import Transitions
+from agents.dqn.networks import make_network, uses_target_network
+from agents.dqn.replay import Transitions
 
 
 class QTrainState(train_state.TrainState):
@@ -61,7 +61,7 @@ def bootstrap_params(cfg, ts: QTrainState):
 
 def td_loss(cfg, params, boot_params, apply_fn, batch: Transitions) -> jax.Array:
     """float32 []: mean squared TD error of ``batch`` [B] under ``params``."""
-    if cfg.model == "belief":  # scores the taken action alone (agents.networks)
+    if cfg.model == "belief":  # scores the taken action alone (agents.dqn.networks)
         q_sa = apply_fn(params, batch.obs, batch.action)              # [B]
     else:
         q = apply_fn(params, batch.obs)                               # [B, A]

@@ -43,11 +43,12 @@ import numpy as np
 from physim._brax import State  # brax's, without mujoco's import-time print
 from flax import struct
 
-from agents import dqn, exploration, search
+from agents.dqn import learner, exploration
+from agents.planning import search
 from agents.sharding import Layout, abstract
-from agents import replay as rb
-from agents.dqn import QTrainState
-from agents.networks import program_model, uses_target_network
+from agents.dqn import replay as rb
+from agents.dqn.learner import QTrainState
+from agents.dqn.networks import program_model, uses_target_network
 from physim import belief_obs, observer as O
 
 RECORD_FIELDS = ("target_bits", "mismatched_bits", "steps", "loss", "epsilon", "condition")
@@ -86,7 +87,7 @@ class Records:
 def init_carry(cfg, env, key: jax.Array) -> Carry:
     """A fresh run: parameters, E reset episodes and the loop key, all from ``key``."""
     k_params, k_env, k_loop = jax.random.split(key, 3)
-    ts = dqn.create_train_state(cfg, k_params, env.observation_size)
+    ts = learner.create_train_state(cfg, k_params, env.observation_size)
     env_state = jax.vmap(env.reset)(jax.random.split(k_env, cfg.n_envs))
     buf = rb.init_replay(cfg.replay_capacity, env.observation_size) if cfg.replay else None
     e = cfg.n_envs
@@ -113,9 +114,9 @@ def _empty_records(cfg) -> Records:
 def _learn(cfg, ts: QTrainState, buf, trans: rb.Transitions, key, layout: Layout = Layout(),
            online_boot=None):
     """One step's learning; returns (ts, buf, loss float32 [], updated bool []).
-    ``online_boot``: as in :func:`agents.dqn.update`."""
+    ``online_boot``: as in :func:`agents.dqn.learner.update`."""
     if not cfg.replay:
-        ts, loss = dqn.update(cfg, ts, layout.constrain_batch(trans), online_boot)
+        ts, loss = learner.update(cfg, ts, layout.constrain_batch(trans), online_boot)
         return ts, buf, loss, jnp.bool_(True)
     # the step's transitions gathered onto every device: the buffer stays replicated
     buf = rb.add(buf, layout.constrain_replicated(trans))
@@ -123,7 +124,7 @@ def _learn(cfg, ts: QTrainState, buf, trans: rb.Transitions, key, layout: Layout
 
     def one(ts, k):
         batch = layout.constrain_batch(rb.sample(buf, k, cfg.batch_size))
-        return dqn.update(cfg, ts, batch, online_boot)
+        return learner.update(cfg, ts, batch, online_boot)
 
     def learn(ts):
         ts, losses = jax.lax.scan(one, ts, jax.random.split(key, cfg.updates_per_step))
@@ -194,7 +195,7 @@ def labelled_groups(cfg, buf: rb.ReplayBuffer):
 
 def _subset_labels(cfg, env, state: State, actions, key, layout: Layout):
     """Search scores of each episode's labelled actions (actions int32 [E, M]; returns
-    float32 [E, M], bits): :func:`agents.search.subset_gains` over the episode's
+    float32 [E, M], bits): :func:`agents.planning.search.subset_gains` over the episode's
     ``cfg.label_hypotheses`` most probable hypotheses (at most H), the most probable as the
     truth, all M actions of a state in one simulation."""
     space = O.space_arrays(env.space)
@@ -224,7 +225,7 @@ def _per_remaining_bit(env, trans: rb.Transitions) -> rb.Transitions:
 def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
              layout: Layout = Layout(), online_boot=None, active=None) -> tuple[Carry, Records]:
     """One environment step of all E episodes, with learning and bookkeeping
-    (``online_boot``: as in :func:`agents.dqn.update`; ``active`` bool []: False when the
+    (``online_boot``: as in :func:`agents.dqn.learner.update`; ``active`` bool []: False when the
     caller discards this step, so the environment simulates no hypotheses; see
     :func:`run_chunk`)."""
     if cfg.reward_target == "expected":
@@ -234,7 +235,7 @@ def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
     state = carry.env
     obs = state.obs                                                  # [E, D]
     eps = exploration.epsilon(cfg, carry.n_completed)
-    q = dqn.q_values(carry.ts, obs)                                  # [E, A]
+    q = learner.q_values(carry.ts, obs)                                  # [E, A]
     action = exploration.epsilon_greedy(k_act, q, eps)               # [E]
     if cfg.reward_target == "expected":
         step = functools.partial(env.step_expected, n_truths=cfg.expected_truths)
@@ -274,7 +275,7 @@ def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
                   n=rec.n + jnp.sum(done, dtype=jnp.int32))
     n_completed = carry.n_completed + jnp.sum(done, dtype=jnp.int32)
     every = cfg.target_every
-    ts = dqn.copy_target(ts, n_completed // every > carry.n_completed // every)
+    ts = learner.copy_target(ts, n_completed // every > carry.n_completed // every)
 
     fresh = layout.map_envs(env.reset)(jax.random.split(k_reset, cfg.n_envs))
     new_env = _select(done, fresh, nxt)
@@ -287,7 +288,7 @@ def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
 def run_chunk(cfg, env, carry: Carry, target, layout: Layout = Layout(),
               online_boot=None) -> tuple[Carry, Records]:
     """Step until ``carry.n_completed >= target`` (int32 []); the chunk's records
-    (``online_boot``: as in :func:`agents.dqn.update`).
+    (``online_boot``: as in :func:`agents.dqn.learner.update`).
 
     Vmapped over seeds (``make_chunk_fn(n_seeds=K)``), the loop runs until the last seed is
     there, and a seed that is there already is stepped too and its step thrown away (how
@@ -317,7 +318,7 @@ def make_chunk_fn(cfg, env, n_seeds: Optional[int] = None, layout: Optional[Layo
     and the plain MLP and MLP + target (where the TD target bootstraps from is one too). In
     one process such runs share the jitted function itself (no tracing, lowering or cache
     lookup again), given envs with one :attr:`physim.env.PhysimEnv.program_key` (both tasks'
-    :func:`agents.config.make_env`)."""
+    :func:`agents.dqn.config.make_env`)."""
     layout = Layout(vmapped=n_seeds is not None) if layout is None else layout
     if layout.vmapped != (n_seeds is not None):
         raise ValueError("layout.vmapped must match n_seeds")

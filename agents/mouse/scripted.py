@@ -35,7 +35,7 @@ from typing import Optional
 import jax
 import jax.numpy as jnp
 
-from agents.mouse_evaluation import MousePolicy
+from agents.mouse.evaluation import MousePolicy
 from physim.actions import N_OBJECTS
 from physim.hypotheses import FORCE_PAIRS
 from physim.mouse import MAX_CURSOR_SPEED, MOUSE_FEATURES, WINDOW_FRAMES

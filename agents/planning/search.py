@@ -12,7 +12,7 @@ network's few best actions:
 3. Each candidate is simulated by the observer (its resync windows and likelihood, no
    pruning) with the ``top_k`` (K) most probable of them as the truth, scoring the M
    hypotheses; the score is the expected drop of the target marginal's entropy *over the
-   sub-space* (``agents.planner``'s gain with H replaced by the M hypotheses).
+   sub-space* (``agents.planning.planner``'s gain with H replaced by the M hypotheses).
 4. The candidate of largest score is played.
 
 Cost per decision: N x K x (M + 1) worlds of T frames, against the planner's C x K x

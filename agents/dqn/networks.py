@@ -28,8 +28,8 @@ import chex
 import flax.linen as nn
 import jax.numpy as jnp
 
-from agents.action_features import action_features
-from agents.factor_features import factor_features
+from agents.dqn.action_features import action_features
+from agents.dqn.factor_features import factor_features
 from physim.actions import N_ACTIONS
 from physim.hypotheses import N_PUCKS
 
@@ -112,7 +112,7 @@ class BeliefQNetwork(nn.Module):
       every transition also teaches the value of grabbing that puck (over all 129 paths) and
       of that path (over all 5 objects);
     * ``"actions"`` (default): A_joint[a] + MLP(W h + U phi(a)), where phi(a) are the
-      action's geometric features in this state (:mod:`agents.action_features`: which puck,
+      action's geometric features in this state (:mod:`agents.dqn.action_features`: which puck,
       how far the cursor pulls it, where the path ends relative to every puck). Actions that
       do alike score alike, so a few thousand transitions inform all 645 actions;
     * ``"near"``: the same, with the proximity block of the features (``proximity=True``: how
@@ -123,7 +123,7 @@ class BeliefQNetwork(nn.Module):
       observer's likelihood weighs it).
     * ``"factors"``: the ``"near"`` head plus, per kind of factor, a sum over its members
       of one MLP shared by them (:class:`FactorScorer`): over the 4 pucks on their
-      features and over the 6 pairs on theirs (:mod:`agents.factor_features`). What it
+      features and over the 6 pairs on theirs (:mod:`agents.dqn.factor_features`). What it
       learns of one pair holds for the other five.
 
     * ``"gated"``: the ``"factors"`` head's two sums alone (no ``"near"`` scorer), each

@@ -5,7 +5,7 @@
 module ``__getattr__`` now raises AttributeError); the implementation itself is still in
 ``jax._src.api``. :func:`ensure` puts it back on ``jax`` if it is missing, so that brax's
 trainer runs unchanged; nothing else in jax or brax is touched. Importing
-:mod:`agents.mouse_ppo` calls it. When brax stops calling it (or jax drops the
+:mod:`agents.mouse.ppo` calls it. When brax stops calling it (or jax drops the
 implementation), this module has nothing to do, or ``ensure`` raises a clear ImportError.
 """
 

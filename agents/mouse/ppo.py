@@ -13,7 +13,7 @@ windows, 4 minibatches of 64 unrolls (4,096 windows per update, 4 passes), Adam 
 entropy cost 1e-3, gamma 0.95 per window, GAE 0.95, observation normalisation with the
 normalised inputs clipped to +-5 (``obs_clip``), policy and value MLPs of 64 x 64, 1,572,864
 windows (384 updates, 12 epochs), and a residual policy (``residual="scripted_uncertain"``:
-the policy's mean starts at :mod:`agents.mouse_scripted`'s belief-aimed controller and PPO
+the policy's mean starts at :mod:`agents.mouse.scripted`'s belief-aimed controller and PPO
 learns a correction; ``residual=""`` is brax's MLP alone). The run trains on the
 ``small:8x8`` hypothesis space (``hypotheses``) and is evaluated on the reference space
 (``eval_hypotheses``): a window of the 65-world observer costs a sixth of the 1,025-world
@@ -39,8 +39,8 @@ from brax.training.acme import running_statistics
 from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 from brax.training.agents.ppo import networks as ppo_networks
 
-from agents import mouse_scripted, ppo_compat
-from agents.config import (TrainConfig, config_from_json, make_env as make_discrete_env,
+from agents.mouse import scripted as mouse_scripted, ppo_compat
+from agents.dqn.config import (TrainConfig, config_from_json, make_env as make_discrete_env,
                            parse_hypotheses)
 from physim.conditions import SPLITS
 from physim.mouse import MAX_WINDOWS, MOUSE_FEATURES, WINDOW_FRAMES, MouseEnv
@@ -122,7 +122,7 @@ class MousePPOConfig:
     hypotheses: str = "small:8x8"  # the space trained on: "reference" or "small:MxF"
     eval_hypotheses: str = "reference"  # the space evaluate plays the run on
     observation: str = "frames+belief"
-    # "scripted": the policy's pre-tanh action mean is agents.mouse_scripted's action (atanh
+    # "scripted": the policy's pre-tanh action mean is agents.mouse.scripted's action (atanh
     # of 0.95 x it) plus the MLP's output, and its std starts lower (a residual policy);
     # "scripted_uncertain": the same around the controller with aim="uncertain" (it picks
     # the pucks by the belief; needs observation "frames+belief"), at the task's defaults;
@@ -205,7 +205,7 @@ class MousePPOConfig:
 
 def make_env(cfg: MousePPOConfig, split: str = "train") -> MouseEnv:
     """The mouse task a run trains on (on ``cfg.hypotheses``); its conditions and hypothesis
-    space are the discrete task's for the same ``hypotheses`` (agents.config.make_env)."""
+    space are the discrete task's for the same ``hypotheses`` (agents.dqn.config.make_env)."""
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r}: expected one of {SPLITS}")
     return _make_env(cfg.task, cfg.hypotheses, split, cfg.observation)
@@ -295,7 +295,7 @@ def _scripted_residual(policy_network, controller, keep=None):
     """brax's policy network whose output [..., 6] (pre-tanh mean [3] | std before softplus
     [3]) gets atanh(0.95 x ``controller``'s action) added to its mean and
     RESIDUAL_STD_OFFSET to its std, and whose last layer starts at 0.01 x brax's init: the
-    MLP learns a correction to agents.mouse_scripted, which reads the raw observation
+    MLP learns a correction to agents.mouse.scripted, which reads the raw observation
     (before brax's normalisation). ``keep`` (bool [D] or None): the MLP reads only those
     entries; the others are replaced by the normaliser's running mean (0 when not
     normalising), so they reach it as 0."""

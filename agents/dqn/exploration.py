@@ -1,4 +1,4 @@
-"""The epsilon schedule and the action choices: epsilon-greedy, greedy, uniform random.
+"""The epsilon schedule and epsilon-greedy (greedy and uniform random are :mod:`agents.evaluation`'s).
 
 Epsilon (SPEC section 5): ``max(eps_min, eps_start * eps_decay ** (n // eps_every))`` where
 ``n`` counts completed training episodes: 0.5, multiplied by 0.95 every 20 episodes, floor 0.01.
@@ -9,7 +9,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from physim.actions import N_ACTIONS
+from agents.evaluation import greedy, random_actions
 
 
 def epsilon(cfg, n_completed) -> jax.Array:
@@ -17,16 +17,6 @@ def epsilon(cfg, n_completed) -> jax.Array:
     k = (jnp.asarray(n_completed, jnp.int32) // cfg.eps_every).astype(jnp.float32)
     eps = jnp.float32(cfg.eps_start) * jnp.float32(cfg.eps_decay) ** k
     return jnp.maximum(eps, jnp.float32(cfg.eps_min))
-
-
-def greedy(q: jax.Array) -> jax.Array:
-    """q float32 [..., A] -> int32 [...]: the best action (lowest index on ties)."""
-    return jnp.argmax(q, axis=-1).astype(jnp.int32)
-
-
-def random_actions(key: jax.Array, shape=()) -> jax.Array:
-    """int32 [shape]: actions drawn uniformly from 0..644 (the random baseline)."""
-    return jax.random.randint(key, shape, 0, N_ACTIONS, dtype=jnp.int32)
 
 
 def epsilon_greedy(key: jax.Array, q: jax.Array, eps) -> jax.Array:
