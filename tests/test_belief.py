@@ -367,7 +367,7 @@ def test_without_the_table_an_action_is_scored_by_its_features_alone():
 
 
 def test_first_action_usage_errors_exit_2_before_any_compile(tmp_path, capsys):
-    from experiments import first_action
+    from experiments.dev import first_action
     with pytest.raises(SystemExit) as e:
         first_action.main(["--run", str(tmp_path), "--actions", "8"])
     assert e.value.code == 2 and "--actions" in capsys.readouterr().err
@@ -378,10 +378,10 @@ def test_first_action_usage_errors_exit_2_before_any_compile(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_first_action_scores_the_greedy_choice_with_the_planner(tmp_path, capsys):
-    """experiments.first_action on a tiny run: one row per condition and run, the pick is the
+    """experiments.dev.first_action on a tiny run: one row per condition and run, the pick is the
     argmax of the run's Q, gains are entropy drops (>= -1e-5, at most the 2 bits), the best of
     the 16 random actions is their max, and the summary pools the rows."""
-    from experiments import first_action
+    from experiments.dev import first_action
     _train(tmp_path / "a", "--episodes", "2", "--seed", "1")
     out = tmp_path / "first.jsonl"
     assert first_action.main(["--run", str(tmp_path / "a"), "--actions", "16", "--truths", "2",

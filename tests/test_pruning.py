@@ -2,7 +2,7 @@
 computation, prune=False is the full computation, and a pruned hypothesis never rises.
 
 Small shapes only (4 x 4 hypotheses, one episode), so that the few programs compile quickly;
-the reference space's test games are compared by ``experiments/prune_benchmark.py``.
+the reference space's test games are compared by ``experiments/dev/prune_benchmark.py``.
 """
 
 import functools

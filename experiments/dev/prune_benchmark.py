@@ -18,9 +18,9 @@ Modes (``--what``), each printing one JSON line:
 
 Examples (reference space, 2-core CPU; the numbers are in docs/observer_pruning.md):
 
-    python -m experiments.prune_benchmark --what train --task mass --rounds 5
-    python -m experiments.prune_benchmark --what games --policy random --task mass
-    python -m experiments.prune_benchmark --what games --policy eig --task mass
+    python -m experiments.dev.prune_benchmark --what train --task mass --rounds 5
+    python -m experiments.dev.prune_benchmark --what games --policy random --task mass
+    python -m experiments.dev.prune_benchmark --what games --policy eig --task mass
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """How a trained value agent ranks the first action, against the planner's expected gain.
 
-``python -m experiments.first_action --run DIR [DIR ...] [--split test] [--actions 48]
+``python -m experiments.dev.first_action --run DIR [DIR ...] [--split test] [--actions 48]
 [--truths 16] [--seed 0] [--out FILE]``
 
 For each condition of the split, at the episode's first decision (the state after the
@@ -84,7 +84,7 @@ def summary(rows: list[dict]) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.first_action",
+    ap = argparse.ArgumentParser(prog="python -m experiments.dev.first_action",
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--run", type=Path, nargs="+", required=True,
                     help="trained value-agent run folders (same task and settings)")

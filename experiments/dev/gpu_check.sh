@@ -3,8 +3,8 @@
 # time the physics (experiments.benchmark, small settings) and train a fast-preset agent for
 # a few dozen episodes. Run from anywhere; it works in the repository root.
 #
-#     bash experiments/gpu_check.sh            # outputs under $OUT, else ./gpu_check_out
-#     OUT=/some/dir EPISODES=40 bash experiments/gpu_check.sh
+#     bash experiments/dev/gpu_check.sh            # outputs under $OUT, else ./gpu_check_out
+#     OUT=/some/dir EPISODES=40 bash experiments/dev/gpu_check.sh
 #
 # Needs: an NVIDIA driver (nvidia-smi), python3 >= 3.11 and a reachable pip registry (the
 # CUDA wheels are large: a few GB on the first install). Nothing else is downloaded.
@@ -21,7 +21,7 @@
 # summary), gpu_run/ (config, metrics, checkpoint), and summary.txt.
 set -uo pipefail
 
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 cd "$ROOT"
 OUT="${OUT:-$ROOT/gpu_check_out}"
 mkdir -p "$OUT"

@@ -1,6 +1,6 @@
 """Compile time and size of the environment's step program, and its run time, as JSON.
 
-    python -m experiments.compile_cost [--repeats 7]
+    python -m experiments.dev.compile_cost [--repeats 7]
 
 Compiling dominates short runs (``reproduce --quick``, the tests): every distinct program
 carries the physics. This prints, for ``jit(env.step)`` on the reference space: compile
@@ -11,7 +11,7 @@ hypotheses (E = 8, 32). To compare
 with an older commit, check it out (``git worktree add OLD REV``) and run this file against
 each tree in one command (the file imports physim from PYTHONPATH)::
 
-    PYTHONPATH=OLD python experiments/compile_cost.py; PYTHONPATH=. python experiments/compile_cost.py
+    PYTHONPATH=OLD python experiments/dev/compile_cost.py; PYTHONPATH=. python experiments/dev/compile_cost.py
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ def _memory_maps():
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.compile_cost",
+    ap = argparse.ArgumentParser(prog="python -m experiments.dev.compile_cost",
                                  description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
     args = ap.parse_args(argv)
