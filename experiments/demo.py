@@ -3,8 +3,7 @@
     python -m experiments.demo [--seed S] [--out DIR]
 
 Prints the action, where each puck went and how fast, and writes DIR/demo.png (the puck
-paths in the arena) and DIR/demo.json (the numbers), atomically. Later issues make the main
-job the paper's quick reproduction.
+paths in the arena) and DIR/demo.json (the numbers), atomically.
 """
 
 from __future__ import annotations

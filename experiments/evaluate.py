@@ -52,7 +52,7 @@ from agents import evaluation
 from agents.dqn import training
 from agents.mouse import evaluation as mouse_evaluation, ppo as mouse_ppo, scripted as mouse_scripted
 from agents.planning import planner, search
-from agents.dqn.config import TrainConfig, make_config, make_env, training_env
+from agents.dqn.config import TrainConfig, make_config, make_env
 from experiments import runs
 from physim.conditions import SPLITS
 from physim.observer import TARGETS
@@ -79,7 +79,7 @@ def load_carry(run_dir: Path):
     cfg = TrainConfig.from_json((run_dir / "config.json").read_text())
     if runs.latest_step(run_dir) is None:  # before the environment is built (seconds)
         raise FileNotFoundError(f"{run_dir}/checkpoint holds no checkpoint")
-    env = training_env(cfg)
+    env = make_env(cfg, "train")
     template = training.carry_shapes(cfg, env)
     mngr = runs.checkpoint_manager(run_dir)
     carry = runs.restore_checkpoint(mngr, template)

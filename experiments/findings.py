@@ -1,11 +1,11 @@
-"""The paper's findings (SPEC section 6) as numbers from our records, each with its test.
+"""The paper's findings (docs/spec.md, section 6) as numbers from our records, each with its test.
 
 All inputs are loaded records: ``metrics[task][model]`` = one metrics.jsonl row list per seed,
 ``games[task][policy]`` = one eval.jsonl row list per seed (test games). Tests pool the games of
 all seeds (Welch's t-test, scipy); ``per_seed`` entries give each seed's mean so the spread over
 seeds can be read too. :data:`PAPER` holds the paper's own numbers for the report.
 
-The paper's information numbers are most likely nats (SPEC section 6); ours are bits.
+The paper's information numbers are most likely nats (docs/spec.md, section 6); ours are bits.
 """
 
 from __future__ import annotations

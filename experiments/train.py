@@ -1,4 +1,4 @@
-"""Train a Q-learning agent on the active-inference task (SPEC section 5).
+"""Train a Q-learning agent on the active-inference task (docs/spec.md, section 5).
 
     python -m experiments.train --task {mass,force} --model {mlp,mlp_target,rqn} \\
         --episodes N --seed S --preset {paper,fast} --out DIR [--seeds K] [--resume] \
@@ -49,7 +49,7 @@ import numpy as np
 from tqdm import tqdm
 
 from agents.dqn.config import (PRESETS, TrainConfig, default_episodes, default_preset,
-                           make_config, training_env)
+                           make_config, make_env)
 from agents.dqn.networks import MODELS
 from agents import sharding
 from agents.dqn import training
@@ -137,7 +137,7 @@ def train(cfg: TrainConfig, dirs: list[Path], resume: bool = False, progress: bo
     n_seeds = len(dirs)
     vmapped = n_seeds > 1
     cfgs = [dataclasses.replace(cfg, seed=cfg.seed + k) for k in range(n_seeds)]
-    env = training_env(cfg)
+    env = make_env(cfg, "train")
     layout = sharding.training_layout(cfg.n_envs, n_seeds if vmapped else None, devices)
     writer = jax.process_index() == 0  # several processes: one writes config and metrics
     # one seed's carry restored straight into its sharded layout (the seeds layout: whole)

@@ -1,4 +1,4 @@
-"""Train brax's PPO on the free-mouse task (issue 18; docs/mouse.md).
+"""Train brax's PPO on the free-mouse task (docs/mouse.md).
 
     python -m experiments.train_mouse --task {mass,force} [--episodes N | --timesteps W] \\
         --seed S --out DIR [--hypotheses small:MxF] [--set FIELD=VALUE ...] [--no-progress]

@@ -6,7 +6,7 @@ process keeps about one core busy: ``jobs = 2`` uses both cores of a 2-core mach
 worker keeps to its own share of the CPUs (``run_pool(pin=True)``): left to share both
 cores, two workers' XLA thread pools contend. Two 3-seed 400-episode ``fast`` runs side by
 side (RQN on mass, MLP on force; warm compilation cache) took 169 and 195 s pinned one core
-each, against 189-195 and 219-230 s unpinned (2026-12-18, 2-core CPU).
+each, against 189-195 and 219-230 s unpinned (2-core CPU).
 """
 
 from __future__ import annotations

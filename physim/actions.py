@@ -1,4 +1,4 @@
-"""The 645 discrete cursor actions (SPEC section 3) and Robert Penner's easing functions.
+"""The 645 discrete cursor actions (docs/spec.md, section 3) and Robert Penner's easing functions.
 
 An action ``a`` in 0..644 splits into ``obj = a % 5`` (0 = no puck, 1..4 = that puck) and
 ``kind = a // 5`` in 0..128:

@@ -37,7 +37,7 @@ what an experiment acts on: the per-puck and per-pair uncertainty, and how hard 
 puck pulls it (the cursor's impulse grows with its distance to the puck; with random play, an
 action that grabs a puck more than 3 m from the cursor found about 2.5 times the share of the
 remaining entropy of one within 1 m).
-They count the SPEC's values only ({1, 2, 3} kg, {-3, 0, 3}): a custom space with other values
+They count the spec's values only ({1, 2, 3} kg, {-3, 0, 3}): a custom space with other values
 gets zeros there. The marginals are scaled by their size so that a spread posterior does not
 look like all zeros; the clip keeps a concentrated one within range.
 """
@@ -70,7 +70,7 @@ def check_observation(observation: str) -> str:
 
 def factor_indicators(space: HypothesisSpace) -> tuple[np.ndarray, np.ndarray]:
     """(mass [M, 12], force [F, 18]) float32 one-hots: row i marks, for each puck (pair), which
-    of the SPEC's values mass vector (force matrix) i has. A marginal [M] times the first is
+    of the spec's values mass vector (force matrix) i has. A marginal [M] times the first is
     the per-puck marginal [12] = [4 pucks x 3 values]."""
     masses = np.asarray(space.masses)
     mass = (masses[:, :, None] == np.asarray(MASS_VALUES)[None, None]).reshape(len(masses), -1)

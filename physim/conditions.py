@@ -1,4 +1,4 @@
-"""Start conditions: initial puck state plus the true hypothesis (SPEC section 2).
+"""Start conditions: initial puck state plus the true hypothesis (docs/spec.md, section 2).
 
 The reference draws its 60 training and 20 test conditions from the *same* numpy legacy
 ``RandomState`` that drew the hypotheses, right after the two ``choice()`` calls. Per
@@ -15,11 +15,14 @@ not comparable with ``==`` and not meant as ``jax.jit`` static arguments.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
-from physim.hypotheses import N_PUCKS, HypothesisSpace, draw_codes, space_from_codes
+from physim.hypotheses import (N_PUCKS, HypothesisSpace, draw_codes, small_space,
+                               space_from_codes)
 
 N_TRAIN = 60
 N_TEST = 20
@@ -182,7 +185,7 @@ def draw_conditions(n: int, space: HypothesisSpace, seed: int = DRAWN_SEED) -> C
     """n fresh conditions with the reference recipe (:func:`draw_condition_arrays`) from
     ``RandomState(seed)``, their truths uniform over ``space``'s masses and forces.
 
-    For training on more start states than the spec's 60 (``TrainConfig.train_conditions``).
+    For start states beyond the reference 60 training conditions, drawn the same way.
     The reference's test conditions come from ``RandomState(0)``; these from any other seed
     share none of them (continuous start positions). ValueError unless n >= 1.
     """
@@ -199,3 +202,31 @@ def get_split(name: str, seed: int = 0) -> ConditionSet:
         raise ValueError(f"unknown split {name!r}: expected one of {SPLITS}")
     train, test = reference_conditions(seed)
     return train if name == "train" else test
+
+
+def parse_hypotheses(text: str) -> Optional[tuple[int, int]]:
+    """A hypothesis-space name: "reference" -> None; "small:MxF" -> (M, F) (ValueError
+    otherwise)."""
+    if text == "reference":
+        return None
+    m = re.fullmatch(r"small:(\d+)x(\d+)", text)
+    if not m:
+        raise ValueError(f"hypotheses must be 'reference' or 'small:MxF', got {text!r}")
+    return int(m.group(1)), int(m.group(2))
+
+
+def named_split(hypotheses: str, split: str) -> tuple[Optional[HypothesisSpace], ConditionSet]:
+    """(space, conditions) of a hypothesis-space name and a split: "reference" -> (None, the
+    reference split: an environment's default space); "small:MxF" -> the deterministic M x F
+    subset (:func:`physim.hypotheses.small_space`) with the reference start states and their
+    truths folded into it (mass index mod M, force index mod F), for tests and quick runs."""
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}: expected one of {SPLITS}")
+    small = parse_hypotheses(hypotheses)
+    if small is None:
+        return None, get_split(split)
+    space = small_space(*small)
+    _, train, test = draw_reference()
+    conds = train if split == "train" else test
+    return space, make_condition_set(conds.pos, conds.vel, conds.mass_index % small[0],
+                                     conds.force_index % small[1], space)

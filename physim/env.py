@@ -1,4 +1,4 @@
-"""The active-learning task as a Brax environment (SPEC sections 2-4).
+"""The active-learning task as a Brax environment (docs/spec.md, sections 2-4).
 
 :class:`PhysimEnv` is a ``brax.envs.base.Env``. One episode:
 
@@ -75,7 +75,7 @@ from physim.hypotheses import HypothesisSpace
 from physim.physics.state import N_PUCKS, PuckState
 
 MAX_ACTIONS = 24
-"""An episode ends after at most this many actions (SPEC section 4)."""
+"""An episode ends after at most this many actions (docs/spec.md, section 4)."""
 DONE_FRACTION = 0.95
 """... or once the summed target reward reaches this fraction of the initial target entropy."""
 
@@ -267,7 +267,7 @@ class PhysimEnv(Env):
 
     @property
     def action_size(self) -> int:
-        """645 discrete actions (SPEC section 3)."""
+        """645 discrete actions (docs/spec.md, section 3)."""
         return N_ACTIONS
 
     @property

@@ -1,4 +1,4 @@
-"""Hypothesis spaces: sets of mass vectors and pairwise-force matrices (SPEC section 2).
+"""Hypothesis spaces: sets of mass vectors and pairwise-force matrices (docs/spec.md, section 2).
 
 A hypothesis w is one (mass vector, force matrix) pair. A :class:`HypothesisSpace` holds
 ``M`` mass vectors and ``F`` force matrices; its ``M * F`` hypotheses are the full cross

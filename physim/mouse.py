@@ -1,4 +1,4 @@
-"""Free-mouse control: the active-inference task with a continuous action (issue 18).
+"""Free-mouse control: the active-inference task with a continuous action.
 
 In Bramley et al. (2018) people moved the mouse freely and grabbed the puck under it; the
 discrete task (:mod:`physim.env`) turns that into 645 eased 40-frame paths. :class:`MouseEnv`

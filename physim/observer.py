@@ -1,4 +1,4 @@
-"""The Bayesian observer (SPEC section 4): likelihoods, posterior, marginals, entropies, rewards.
+"""The Bayesian observer (docs/spec.md, section 4): likelihoods, posterior, marginals, entropies, rewards.
 
 For one action of T frames the observed (true) world is simulated continuously; every
 ``resync_frames`` frames each hypothesis w restarts from the *observed* state at the start of
@@ -49,7 +49,7 @@ after renormalisation (log Z >= that floor). Exact and pruned posteriors then ag
 alive hypotheses up to the normaliser, and differ on the pruned ones by less than their mass:
 total variation (hence of each marginal) <= 1.5 (H - 1) e^-24 = 5.8e-8 for H = 1,024, a
 reward's difference < 3.5e-6 bits (see PRUNE_MARGIN); float32 rounding of the features (ulps of a speed) dominates what is
-measured (docs/observer_pruning.md). A truth that is itself pruned can only arise in the
+measured (docs/observer.md). A truth that is itself pruned can only arise in the
 planner, for a truth drawn from the top K of a belief with fewer than K alive: its weight is
 under e^-24 and its pair's gain is not exact.
 
@@ -113,7 +113,7 @@ LN2 = math.log(2.0)
 
 @dataclasses.dataclass(frozen=True)
 class ObserverConfig:
-    """Static settings of the observer (SPEC section 4). Hashable: a jit static argument.
+    """Static settings of the observer (docs/spec.md, section 4). Hashable: a jit static argument.
 
     resync_frames: hypotheses restart from the observed state every this many frames
         (10 = 1/6 s, paper footnote 3; >= n_frames gives one window per action, the reference).
@@ -399,7 +399,7 @@ them. Each nat more costs 1.2-1.5% more of the simulations under random play."""
 PRUNE_BLOCK_WORLDS = 512
 """Hypothesis worlds per physics call of the pruned path (its static buffer capacity). It does
 not change results (each world is independent of the others in its block); 512 ran a
-24-episode step 7-10% faster than 1,024 and 256 on one core (docs/observer_pruning.md)."""
+24-episode step 7-10% faster than 1,024 and 256 on one core (docs/observer.md)."""
 
 
 def _observed_windows(cfg: WorldConfig, window: int, world: PuckState, true_masses, true_forces,

@@ -51,7 +51,7 @@ def pytest_sessionfinish(session, exitstatus):
 
 
 # The test modules that take longest, slowest first (seconds per module on one of `make
-# test`'s two workers, 2026-12-21: 173, 138, 102, 101, 101, 100, 84, 77, 68, 63, 58, 53, 51,
+# test`'s two workers: 173, 138, 102, 101, 101, 100, 84, 77, 68, 63, 58, 53, 51,
 # 36, 27; the rest under 10). The order also decides which programs a worker finds
 # compiled: with every program cached this order ran the suite in 559 and 582 s, the
 # modules re-sorted by that run's times in 615 s.

@@ -1,4 +1,4 @@
-"""physim.env.PhysimEnv, the task as a brax environment (SPEC sections 2-4).
+"""physim.env.PhysimEnv, the task as a brax environment (docs/spec.md, sections 2-4).
 
 Compilation dominates (about 10 s per distinct physics program on a 2-core CPU), so most
 tests share one small space (4 x 4 hypotheses) and a few compiled programs: eager single

@@ -16,7 +16,7 @@ import pytest
 from agents.dqn.config import make_config, make_env
 from physim import expected_gain as G
 from physim import observer as O
-from physim.actions import N_ACTIONS, decode_action
+from physim.actions import decode_action
 
 N_FRAMES = 10
 H = 16
@@ -109,7 +109,7 @@ def test_step_expected_keeps_the_step_and_estimates_a_gain(env):
         e = np.asarray(e)
         assert np.all(e > -1e-5) and np.all(e <= float(h) + 1e-5)  # a drop of what is left
     assert float(e_target[0]) != float(e_target[1])  # the keys draw different truths
-    # the same estimate without taking the action (a learner's labels, label_actions)
+    # the same estimate without taking the action
     e_only = jax.vmap(lambda k: env.expected_reward(state, ACTIONS[2], k, 64))(keys)
     np.testing.assert_allclose(np.asarray(e_only), np.asarray(e_target), rtol=1e-5, atol=1e-6)
 
@@ -136,74 +136,3 @@ def test_bad_truth_counts_are_refused():
         with pytest.raises(ValueError, match="n_truths"):  # before anything is traced
             G.observe_action_expected(None, None, None, None, None, None, None, 0, None,
                                       jax.random.PRNGKey(0), bad)
-
-
-@pytest.mark.slow  # 120 s, the compile of a training chunk with the features program
-def test_training_on_expected_rewards_runs_and_is_reproducible():
-    from agents.dqn import training
-    cfg = make_config("belief", task="mass", hypotheses="small:4x4", n_frames=N_FRAMES,
-                      reward_target="expected", expected_truths=4, n_envs=2, batch_size=8,
-                      updates_per_step=1, chunk_episodes=3, replay_capacity=64)
-    env = make_env(cfg)
-    fn = training.make_chunk_fn(cfg, env)
-    runs = []
-    for _ in range(2):
-        carry = training.init_carry(cfg, env, jax.random.PRNGKey(5))
-        carry, rec = fn(carry, jnp.int32(3))
-        runs.append((carry, rec))
-    (c1, r1), (c2, r2) = runs
-    assert int(r1.n) >= 3
-    n = int(r1.n)
-    assert np.all(np.isfinite(np.asarray(r1.target_bits[:n])))
-    for a, b in zip(jax.tree_util.tree_leaves(c1.ts.params), jax.tree_util.tree_leaves(c2.ts.params)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    # the replay holds the estimates, not the realized rewards
-    size = int(c1.replay.size)
-    assert size > 0 and np.all(np.isfinite(np.asarray(c1.replay.data.reward[:size])))
-
-
-def test_unknown_reward_target_is_refused():
-    with pytest.raises(ValueError, match="reward_target"):
-        make_config("belief", reward_target="imagined")
-
-
-@pytest.mark.slow  # 150 s, the compile of a training chunk that also scores labelled actions
-def test_labelled_actions_enter_the_replay_with_their_expected_reward():
-    """label_actions = 2: each step adds the E taken transitions and 2 E untaken ones,
-    labelled with their expected reward (done = 1); the run is reproducible."""
-    from agents.dqn import training
-    cfg = make_config("belief", task="force", hypotheses="small:4x4", n_frames=N_FRAMES,
-                      label_actions=2, expected_truths=4, n_envs=2, batch_size=8,
-                      updates_per_step=1, chunk_episodes=2, replay_capacity=256)
-    env = make_env(cfg)
-    fn = training.make_chunk_fn(cfg, env)
-    carries = [fn(training.init_carry(cfg, env, jax.random.PRNGKey(5)), jnp.int32(2))[0]
-               for _ in range(2)]
-    c = carries[0]
-    size, steps = int(c.replay.size), int(c.n_steps)
-    assert size == steps * cfg.n_envs * 3
-    data = jax.tree_util.tree_map(lambda a: np.asarray(a[:size]), c.replay.data)
-    labelled = np.concatenate([np.arange(k * 6 + 2, k * 6 + 6) for k in range(steps)])
-    assert np.all(data.done[labelled] == 1.0)
-    h0 = env.initial_entropy
-    # estimates of a drop of what is left (one draw of K truths may raise the entropy a
-    # little: the estimate can be slightly negative), different from action to action
-    lab = data.reward[labelled]
-    assert np.all(np.isfinite(lab)) and np.all(np.abs(lab) <= h0 + 1e-5)
-    assert np.mean(lab) > 0 and np.unique(lab).size > lab.size // 2
-    # a labelled row's observation is its step's own (the state it was scored in)
-    np.testing.assert_array_equal(data.obs[2], data.obs[0])
-    np.testing.assert_array_equal(data.obs[4], data.obs[1])
-    for a, b in zip(jax.tree_util.tree_leaves(c), jax.tree_util.tree_leaves(carries[1])):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-
-
-def test_labelled_actions_need_a_bandit_learner_with_replay():
-    make_config("belief", label_actions=3)  # the belief preset: gamma 0, replay
-    with pytest.raises(ValueError, match="label_actions"):
-        make_config("fast", model="belief", label_actions=1)  # gamma 0.5
-    with pytest.raises(ValueError, match="label_actions"):
-        make_config("belief", label_actions=1, replay_capacity=0, batch_size=16)
-    for bad in (-1, True, 1.5):
-        with pytest.raises(ValueError, match="label_actions"):
-            make_config("belief", label_actions=bad)

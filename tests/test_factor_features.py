@@ -1,12 +1,10 @@
-"""The per-puck and per-pair features of the belief network's "factors" head, recomputed by
-loops over pucks and pairs, and the head's sums over factors."""
+"""The per-puck and per-pair features the belief network scores, recomputed by loops over
+pucks and pairs, and the network's sums over factors."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
-from agents.dqn.action_features import action_features
 from agents.dqn.config import make_config, make_env
 from agents.dqn.factor_features import N_PAIR_FEATURES, N_PUCK_FEATURES, factor_features
 from agents.dqn.networks import FactorScorer, make_network
@@ -15,7 +13,6 @@ from physim.hypotheses import FORCE_PAIRS
 
 # jitted: op by op, the 645 actions' rollouts take seconds per call (the tests' cost)
 _factors = jax.jit(factor_features, static_argnums=1)
-_actions = jax.jit(action_features, static_argnums=(1, 2, 3))
 
 
 def _state():
@@ -28,8 +25,8 @@ def _state():
 
 def test_factor_features_follow_the_docstring():
     """For a grab and for no grab: the 8 points of the grabbed puck on the cursor path and the
-    others coasting, then per puck and per pair the features in the docstring's order; they
-    reuse the sensitivity block's S_q."""
+    others coasting, then per puck and per pair the features in the docstring's order, with
+    the sensitivity S_q of agents.dqn.action_rollout recomputed from its formula."""
     env, state, b = _state()
     pucks, pairs = (np.asarray(x) for x in _factors(b, 10))
     assert pucks.shape == (645, 4, N_PUCK_FEATURES) and pairs.shape == (645, 6, N_PAIR_FEATURES)
@@ -37,7 +34,6 @@ def test_factor_features_follow_the_docstring():
     vel = np.asarray(state.info["world"].vel, np.float64)
     cursor = np.asarray(state.info["cursor"], np.float64)
     h_mass, h_pair = np.asarray(b[-10:-6], np.float64), np.asarray(b[-6:], np.float64)
-    sense = np.asarray(_actions(b, 10, True, True))[:, -13:-7]   # log1p(S_q) / 4
     p = np.arange(1, 9) / 8
     dt = (10 / 60.0) / 8
     for a in (encode_action(eased_kind("quad-out", 2), 3), encode_action(eased_kind("linear", 1), 0)):
@@ -51,7 +47,11 @@ def test_factor_features_follow_the_docstring():
         speed = np.linalg.norm(v, axis=-1)                                  # [8, 4]
         d = np.linalg.norm(x[:, :, None] - x[:, None], axis=-1)             # [8, 4, 4]
         close = np.sqrt(np.mean((0.5 / np.maximum(d, 0.5)) ** 2, axis=0))
-        s_q = np.expm1(sense[a] * 4)
+        # what the likelihood would see of each ordered pair's force (i on j), per point
+        dv = 6.0 / np.maximum(d, 0.5) ** 2 * 0.1                            # [8, 4, 4]
+        turn = np.minimum(dv / np.maximum(speed[:, None, :], 0.2), np.pi)
+        e = turn ** 2 / 0.6542066 + dv ** 2 / 0.2758276
+        s_q = [np.mean(e[:, i, j] + e[:, j, i]) for i, j in FORCE_PAIRS]
         for q, (i, j) in enumerate(FORCE_PAIRS):
             dq = d[:, i, j]
             want = [h_pair[q], np.log1p(s_q[q]) / 4, h_pair[q] * np.log1p(s_q[q]) / 4,
@@ -80,14 +80,12 @@ def test_factor_features_follow_the_docstring():
                                atol=1e-6)
 
 
-@pytest.mark.parametrize("table", [True, False])
-def test_factors_head_sums_one_scorer_over_the_pucks_and_one_over_the_pairs(table):
-    """The "factors" head adds, to the "near" head's score, one MLP per kind of factor shared
-    by all its members: relabelling the pucks permutes the per-factor terms and leaves their
-    sum alone, and net(obs, action) equals net(obs)[action]."""
+def test_the_network_sums_one_scorer_over_the_pucks_and_one_over_the_pairs():
+    """The belief network adds one MLP per kind of factor shared by all its members:
+    relabelling the pucks permutes the per-factor terms and leaves their sum alone, and
+    net(obs, action) equals net(obs)[action]."""
     env, state, b = _state()
-    net = make_network("belief", n_frames=10, belief_hidden=(32,), belief_head="factors",
-                       belief_table=table)
+    net = make_network("belief", n_frames=10, belief_hidden=(32,))
     obs = jnp.stack([state.obs, env.reset_to(0).obs])
     params = jax.jit(net.init)(jax.random.PRNGKey(0), obs[0])
     assert {"puck_scorer", "pair_scorer"} <= set(params["params"])
@@ -113,8 +111,9 @@ def test_factors_head_sums_one_scorer_over_the_pucks_and_one_over_the_pairs(tabl
 
 
 def test_a_gated_factor_adds_nothing_once_it_is_known():
-    """FactorScorer(gate=True) (the "gated" head): each factor's term is >= 0 and scales with
-    its entropy (the first feature), so a known factor adds 0; the head is the two sums."""
+    """FactorScorer(gate=True) (the belief network's): each factor's term is >= 0 and scales
+    with its entropy (the first feature), so a known factor adds 0; the network is V plus the
+    two sums."""
     env, state, b = _state()
     _, pq = _factors(b, 10)
     scorer = FactorScorer(16, gate=True)
@@ -124,8 +123,7 @@ def test_a_gated_factor_adds_nothing_once_it_is_known():
     assert np.all(each >= 0) and np.all(each[:, np.asarray(pq[0, :, 0]) > 0.05].max(0) > 0)
     known = pq.at[:, 2, 0].set(0.0)
     np.testing.assert_allclose(scorer.apply(sp, x, known[:, 2:3]), 0.0, atol=1e-7)
-    net = make_network("belief", n_frames=10, belief_hidden=(32,), belief_head="gated",
-                       belief_table=False)
+    net = make_network("belief", n_frames=10, belief_hidden=(32,))
     params = jax.jit(net.init)(jax.random.PRNGKey(0), state.obs)
     assert set(params["params"]) == {"Dense_0", "Dense_1", "puck_scorer", "pair_scorer"}
     apply = jax.jit(net.apply)

@@ -1,9 +1,11 @@
-"""The package layers: physim.physics < physim (the task) < agents < experiments.
+"""The package layers: physim.physics < physim (the task) < agents (its shared modules) <
+the agent families agents.dqn, agents.mouse, agents.planning < experiments.
 
 Each layer may import the ones below it and never one above: the engine imports nothing of
-the task, physim nothing of agents, agents nothing of experiments. Every ``import`` and
-``from ... import`` statement counts, also those inside functions, and so do
-``importlib.import_module("...")`` calls with a literal name.
+the task, physim nothing of agents, agents' shared modules no family, a family no other
+family, agents nothing of experiments. Every ``import`` and ``from ... import`` statement
+counts, also those inside functions, and so do ``importlib.import_module("...")`` calls with
+a literal name.
 """
 
 from __future__ import annotations
@@ -15,10 +17,14 @@ import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
-# (the layer a file belongs to, its folder relative to the repo root); the first match wins.
-LAYERS = [("physim.physics", "physim/physics"), ("physim", "physim"), ("agents", "agents"),
-          ("experiments", "experiments")]
-ORDER = [name for name, _ in LAYERS]
+# (the layer a file belongs to, its folder relative to the repo root, its rank); the first
+# match wins. Layers of one rank are peers: neither imports the other.
+LAYERS = [("physim.physics", "physim/physics", 0), ("physim", "physim", 1),
+          ("agents.dqn", "agents/dqn", 3), ("agents.mouse", "agents/mouse", 3),
+          ("agents.planning", "agents/planning", 3), ("agents", "agents", 2),
+          ("experiments", "experiments", 4)]
+ORDER = [name for name, _, _ in LAYERS]
+RANK = {name: rank for name, _, rank in LAYERS}
 
 
 def _module_name(root: Path, path: Path) -> str:
@@ -30,7 +36,7 @@ def _module_name(root: Path, path: Path) -> str:
 
 def layer_of(module: str):
     """The layer a dotted module name belongs to, or None for anything outside the project."""
-    for name in ORDER:
+    for name in ORDER:  # deeper layers first
         if module == name or module.startswith(name + "."):
             return name
     return None
@@ -67,20 +73,24 @@ def imported_modules(source: str, module: str, is_package: bool):
 def violations(root: Path):
     """'path:line: layer imports module (layer above)' for every import against the layering."""
     found = []
-    for layer, folder in LAYERS:
+    for layer, folder, mine in LAYERS:
         for path in sorted((root / folder).rglob("*.py")):
             module = _module_name(root, path)
             if layer_of(module) != layer:
                 continue  # a file of a deeper layer, checked under its own
-            mine = ORDER.index(layer)
             for line, name in imported_modules(path.read_text(), module,
                                                path.name == "__init__.py"):
                 theirs = layer_of(name)
                 if name == "physim" and layer == "physim.physics":
                     theirs = "physim"  # the bare package runs physim/__init__: the task's layer
-                if theirs is not None and ORDER.index(theirs) > mine:
+                if theirs is None:
+                    continue
+                if RANK[theirs] > mine:
                     found.append(f"{path.relative_to(root)}:{line}: {layer} imports {name} "
                                  f"(layer {theirs}, above it)")
+                elif RANK[theirs] == mine and theirs != layer:
+                    found.append(f"{path.relative_to(root)}:{line}: {layer} imports {name} "
+                                 f"(layer {theirs}, a peer)")
     return found
 
 
@@ -108,12 +118,19 @@ def test_every_package_states_its_rule():
     ("physim/env.py", "def f():\n    import agents.dqn.learner", False),
     ("physim/env.py", "from physim.physics.config import WorldConfig", True),
     ("physim/env.py", "import importlib\nimportlib.import_module('experiments.train')", False),
-    ("agents/dqn.py", "from experiments import runs", False),
-    ("agents/dqn.py", "from physim.observer import TARGETS", True),
+    ("agents/dqn/learner.py", "from experiments import runs", False),
+    ("agents/dqn/learner.py", "from physim.observer import TARGETS", True),
+    ("agents/dqn/training.py", "from agents.planning import search", False),
+    ("agents/dqn/training.py", "from agents import sharding", True),
+    ("agents/mouse/ppo.py", "from agents.dqn.config import make_env", False),
+    ("agents/planning/planner.py", "from agents.evaluation import Policy", True),
+    ("agents/evaluation.py", "from agents.dqn import exploration", False),
+    ("agents/evaluation.py", "from agents.sharding import Layout", True),
+    ("experiments/evaluate.py", "from agents.mouse import ppo", True),
     ("experiments/train.py", "from agents.dqn.learner import QTrainState", True),
 ])
 def test_checker_catches_a_forbidden_import(tmp_path, layer_file, line, allowed):
-    for _, folder in LAYERS:
+    for _, folder, _ in LAYERS:
         (tmp_path / folder).mkdir(parents=True, exist_ok=True)
         (tmp_path / folder / "__init__.py").write_text('"""x"""\n')
     (tmp_path / layer_file).write_text(line + "\n")

@@ -1,5 +1,5 @@
 """The free-mouse task (physim.mouse), brax's training wrappers on it, and brax's PPO run
-end to end through experiments.train_mouse / evaluate (issue 18). Small spaces throughout."""
+end to end through experiments.train_mouse / evaluate. Small spaces throughout."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The Bayesian observer (SPEC section 4): physim.observer against a slow numpy reference,
+"""The Bayesian observer (docs/spec.md, section 4): physim.observer against a slow numpy reference,
 and its invariants (normalisation, the true hypothesis never loses mass, rewards are entropy
 drops, nothing is learnt from nothing), pooling, vmap over episodes, bad input.
 

@@ -1,4 +1,4 @@
-"""The public physics API (SPEC section 7): shapes, batching, vmap, jit, bad input."""
+"""The public physics API (docs/spec.md, section 7): shapes, batching, vmap, jit, bad input."""
 
 import dataclasses
 

@@ -1,4 +1,4 @@
-"""physim against pybox2d 2.3.10 on random scenes (SPEC section 1: the Box2D frame)."""
+"""physim against pybox2d 2.3.10 on random scenes (docs/spec.md, section 1: the Box2D frame)."""
 
 import dataclasses
 
@@ -57,7 +57,7 @@ def test_overlapping_starts_are_separated_like_box2d():
 
 def test_time_of_impact_pass_is_what_makes_bounces_match():
     """A fast puck into a wall: with the TOI pass the bounce matches pybox2d frame by frame;
-    without it (max_toi_events=0) it lands late and drifts, as SPEC section 1 warns."""
+    without it (max_toi_events=0) it lands late and drifts, as docs/spec.md, section 1, warns."""
     pos = np.array([[1.0, 2.0], [3.0, 3.0], [4.0, 1.0], [5.0, 3.0]])
     vel = np.zeros((4, 2))
     vel[0] = [-7.3, 0.4]

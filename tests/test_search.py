@@ -18,9 +18,7 @@ from agents.planning import planner as P
 from agents.planning import search as S
 from agents.dqn.config import make_config, make_env
 from physim import observer as O
-from physim._brax import State
 from physim.actions import N_ACTIONS
-from physim.env import EpisodeState
 
 N_FRAMES = 10
 # actions that grab each puck, and two that grab none
@@ -108,62 +106,6 @@ def test_policy_plays_the_best_proposal_and_skips_finished_games(env):
         assert a.dtype == np.int32 and a.shape == (2,)
         for i in range(2):
             assert a[i] == (0 if done[i] else ACTIONS[int(np.argmax(gains[i]))])
-
-
-def test_subset_labels_are_the_search_scores_of_the_drawn_actions(env):
-    """label_hypotheses (agents/training.py): each episode's labelled actions, its
-    label_top = 2 largest Q then uniform draws, enter the step's transitions after its E own
-    ones with their search score over the M most probable hypotheses of that episode's
-    belief (done = 1, the state's own observation), all of a state's actions in one
-    simulation."""
-    from agents.dqn import exploration
-    from agents.dqn import replay as rb
-    from agents.dqn import training
-
-    m = SUBSET.hypotheses
-    cfg = make_config("belief", task="mass", hypotheses="small:4x4", n_frames=N_FRAMES,
-                      n_envs=2, label_actions=len(ACTIONS), label_hypotheses=m,
-                      label_top=2)
-    space = O.space_arrays(env.space)
-    rng = np.random.default_rng(4)
-    eps = [EpisodeState(  # non-uniform beliefs; only belief, world and cursor are read
-        belief=O.belief_from_log_posterior(rng.normal(0.0, 1.0, space.size), space),
-        world=env.start_world(i), cursor=jnp.zeros(2), frames=0, n_actions=0,
-        cum_reward=0.0, cum_mismatched=0.0, condition=i, true_masses=jnp.ones(4),
-        true_forces=jnp.zeros((4, 4))) for i in range(2)]
-    obs = jnp.asarray(rng.normal(size=(2, 3)), jnp.float32)
-    state = State(pipeline_state=jax.tree_util.tree_map(lambda *x: jnp.stack(x), *eps),
-                  obs=obs, reward=jnp.zeros(2), done=jnp.zeros(2))
-    own = rb.Transitions(obs=obs, action=jnp.asarray([7, 9]), reward=jnp.asarray([0.1, 0.2]),
-                         next_obs=obs, done=jnp.zeros(2))
-    k_act, k_truth = jax.random.PRNGKey(8), jax.random.PRNGKey(9)
-    q = jnp.asarray(rng.normal(size=(2, N_ACTIONS)), jnp.float32)
-    out = jax.jit(lambda st, tr, q: training._with_labelled(cfg, env, st, tr, k_act, k_truth,
-                                                            training.Layout(), q))(state, own, q)
-    n = len(ACTIONS)
-    assert out.action.shape == (2 + 2 * n,)
-    lab = np.asarray(out.action[2:]).reshape(2, n)
-    np.testing.assert_array_equal(lab[:, :2], np.argsort(-np.asarray(q), axis=1)[:, :2])
-    drawn = np.asarray(exploration.random_actions(k_act, (2 * n,))).reshape(2, n)
-    np.testing.assert_array_equal(lab[:, 2:], drawn[:, 2:])
-    np.testing.assert_array_equal(np.asarray(out.action[:2]), [7, 9])
-    np.testing.assert_array_equal(np.asarray(out.done), [0, 0] + [1] * (2 * n))
-    np.testing.assert_array_equal(np.asarray(out.obs[2:2 + n]), np.repeat(obs[:1], n, 0))
-    # the scorer's program of test_subset_is_the_most_probable_and_scored_alone (M = 5)
-    score = _subset(SUBSET, env._cfg_world, env._cfg_obs)
-    for i, k in enumerate(jax.random.split(k_truth, 2)):
-        acts = out.action[2 + i * n:2 + (i + 1) * n]
-        want = score(space, jnp.asarray(False), eps[i].belief, eps[i].world, acts, k)["gain"]
-        got = np.asarray(out.reward[2 + i * n:2 + (i + 1) * n])
-        np.testing.assert_allclose(got, np.asarray(want), atol=1e-6)
-        assert np.ptp(got) > 1e-3  # the drawn actions differ: a real comparison
-    with pytest.raises(ValueError, match="label_hypotheses"):
-        make_config("belief", label_hypotheses=8)  # without labelled actions
-    with pytest.raises(ValueError, match="label_hypotheses"):
-        make_config("belief", label_actions=2, label_hypotheses=-1)
-    for bad in (3, -1, True):
-        with pytest.raises(ValueError, match="label_top"):
-            make_config("belief", label_actions=2, label_top=bad)
 
 
 def test_bad_settings(env):

@@ -1,4 +1,4 @@
-"""Data-parallel training (agents.sharding, issue 7) on two forced host devices.
+"""Data-parallel training (agents.sharding) on two forced host devices.
 
 Children run ``python -m experiments.train`` with ``XLA_FLAGS=--xla_force_host_platform_
 device_count=2`` (the flag must be set before JAX starts, so in a fresh process); the

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from agents.dqn import training
-from agents.dqn.config import make_config, make_env
+from agents.dqn.config import TrainConfig, make_config, make_env
 from experiments import evaluate, reproduce, train
 from experiments.runs import read_jsonl
 
@@ -89,6 +89,28 @@ def test_resume_equals_uninterrupted(run4, tmp_path):
 
 def _checkpoint_steps(run_dir):
     return sorted(int(p.name) for p in (run_dir / "checkpoint").iterdir() if p.name.isdigit())
+
+
+def test_resume_to_more_episodes_keeps_the_overshoot(tmp_path):
+    """With parallel episodes the last chunk can finish more episodes than --episodes asked
+    for; they wait in metrics_pending.jsonl, and a resume to a larger --episodes logs them, so
+    the log equals an uninterrupted run's. Built so that it happens whatever the policy and
+    the float rounding: on a force task with one force hypothesis there is nothing to learn,
+    the threshold (0.95 x 0 bits) is met by the first action, so both parallel episodes end
+    at every step and a run asked for 3 episodes finishes 4."""
+    tiny = ["--model", "rqn", "--task", "force", "--hypotheses", "small:4x1", "--frames", "10",
+            "--chunk-episodes", "2", "--n-envs", "2", "--seed", "0", "--no-progress"]
+    assert train.main(tiny + ["--episodes", "5", "--out", str(tmp_path / "full")]) == 0
+    full = read_jsonl(tmp_path / "full" / "metrics.jsonl")
+    assert [r["steps"] for r in full] == [1] * 5
+    d = tmp_path / "short"
+    assert train.main(tiny + ["--episodes", "3", "--out", str(d)]) == 0
+    assert len(read_jsonl(d / "metrics.jsonl")) == 3
+    assert [r["episode"] for r in read_jsonl(d / train.PENDING)] == [3]
+    assert train.main(["--resume", "--episodes", "5", "--out", str(d), "--no-progress"]) == 0
+    assert (d / "metrics.jsonl").read_bytes() == (tmp_path / "full" / "metrics.jsonl").read_bytes()
+    assert (d / train.PENDING).exists() and [
+        r["episode"] for r in read_jsonl(d / train.PENDING)] == [5]
 
 
 def test_checkpoint_cadence_and_interrupt(run4, tmp_path, monkeypatch):
@@ -203,10 +225,38 @@ def test_set_reads_bools_both_ways(tmp_path):
     for value, want in (("true", True), ("YES", True), ("1", True), ("False", False),
                         ("no", False), ("0", False)):
         ap, args = train.parse_args(["--model", "belief", "--out", str(tmp_path / "x"),
-                                     "--set", f"belief_table={value}"])
+                                     "--set", f"belief_frames={value}"])
         cfg, _ = train.config_from_args(ap, args)
-        assert cfg.belief_table is want, value
+        assert cfg.belief_frames is want, value
     assert not (tmp_path / "x").exists()
+
+
+def test_a_models_defaults_are_its_presets():
+    """A field left out takes the preset's value, and the preset defaults to the model's."""
+    assert TrainConfig(model="belief") == make_config("belief")
+    assert TrainConfig(preset="belief").model == "belief"
+    assert TrainConfig() == make_config("paper") and TrainConfig().model == "rqn"
+    assert TrainConfig(model="mlp", preset="fast") == make_config("fast", model="mlp")
+    belief, paper = make_config("belief"), make_config("paper")
+    assert (belief.gamma, belief.n_envs, belief.episodes) == (0.0, 16, 800)
+    assert (paper.gamma, paper.n_envs, paper.episodes, paper.learning_rate) == (
+        0.99, 1, 1000, 1e-4)
+    assert TrainConfig(model="belief", gamma=0.5).gamma == 0.5
+    with pytest.raises(ValueError, match="unknown preset"):
+        TrainConfig(preset="custom")
+
+
+def test_an_earlier_config_loads_when_its_removed_options_were_off():
+    """config.json of an earlier version names options physim no longer has: the run loads
+    when they were off, and is refused with a message when one was in use."""
+    fields = json.loads(make_config("belief").to_json())
+    old = dict(fields, belief_head="gated", belief_table=False, label_actions=0,
+               reward_target="realized", train_conditions=0)
+    assert TrainConfig.from_json(json.dumps(old)) == make_config("belief")
+    with pytest.raises(ValueError, match="label_actions"):
+        TrainConfig.from_json(json.dumps(dict(fields, label_actions=4)))
+    with pytest.raises(ValueError, match="unknown TrainConfig fields"):
+        TrainConfig.from_json(json.dumps(dict(fields, warp_drive=1)))
 
 
 def test_existing_run_is_not_overwritten(run4):

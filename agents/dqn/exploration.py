@@ -1,6 +1,6 @@
 """The epsilon schedule and epsilon-greedy (greedy and uniform random are :mod:`agents.evaluation`'s).
 
-Epsilon (SPEC section 5): ``max(eps_min, eps_start * eps_decay ** (n // eps_every))`` where
+Epsilon (docs/spec.md, section 5): ``max(eps_min, eps_start * eps_decay ** (n // eps_every))`` where
 ``n`` counts completed training episodes: 0.5, multiplied by 0.95 every 20 episodes, floor 0.01.
 """
 

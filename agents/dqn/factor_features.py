@@ -1,15 +1,13 @@
-"""Features of every action per puck and per pair: the belief network's ``"factors"`` head.
+"""Features of every action per puck and per pair: what the belief network scores.
 
 The observer's posterior factorises nearly into one mass per puck and one force per pair, and
 what an action reveals is roughly a sum over those factors: how much is still unknown about
-each, times how hard the action exercises it. The flat features of
-:mod:`agents.dqn.action_features` name the factors by index (puck 2, pair (3, 1)), so a network
-must learn the same relation once per index. Here every puck and every pair gets the same
+each, times how hard the action exercises it. Every puck and every pair gets the same
 features in the same order, so one small network, shared by all pucks (and one by all pairs),
-scores each factor and the head sums them: what it learns about one pair holds for the other
-five.
+scores each factor and the network sums them: what it learns about one pair holds for the
+other five.
 
-Both come from :func:`agents.dqn.action_features.rollout` (the grabbed puck on the cursor path,
+Both come from :func:`agents.dqn.action_rollout.rollout` (the grabbed puck on the cursor path,
 the others coasting; 8 points along the action). Per puck k, :data:`N_PUCK_FEATURES` = 10:
 
 * its mass entropy; whether the action grabs it; if so, the cursor's distance from it now and
@@ -22,7 +20,7 @@ the others coasting; 8 points along the action). Per puck k, :data:`N_PUCK_FEATU
 Per pair q = {i, j} (FORCE_PAIRS order), :data:`N_PAIR_FEATURES` = 10:
 
 * its force entropy h_q; log(1 + S_q) / 4 (the sensitivity of
-  :mod:`agents.dqn.action_features`) and that times h_q;
+  :mod:`agents.dqn.action_rollout`) and that times h_q;
 * the closeness ``c = sqrt(mean (0.5 / max(d, 0.5))**2)``, the smallest and the mean distance
   / 3, the share of points in contact;
 * how many of its pucks the action grabs (0, 1); the mean of the slower puck's speed / 5;
@@ -34,7 +32,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from agents.dqn.action_features import rollout, read_state
+from agents.dqn.action_rollout import read_state, rollout
 from physim.hypotheses import FORCE_PAIRS
 
 N_PUCK_FEATURES = 10

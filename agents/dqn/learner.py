@@ -1,4 +1,4 @@
-"""The DQN learner (paper Eq. 5/6, SPEC section 5): TD loss, Adam update, hard target copy.
+"""The DQN learner (paper Eq. 5/6, docs/spec.md, section 5): TD loss, Adam update, hard target copy.
 
 Loss: mean over the batch of the squared TD error
 ``(r + gamma * (1 - done) * Q_target(s', a*) - Q(s, a))^2`` with ``a* = argmax_a' Q_target(s',
@@ -40,7 +40,7 @@ def create_train_state(cfg, key: jax.Array, obs_size: int) -> QTrainState:
     """Fresh parameters (from ``key``), Adam(cfg.learning_rate), target = online copy."""
     net = make_network(cfg.model, cfg.rqn_hidden, cfg.n_frames, cfg.q_init, cfg.obs_norm,
                        (cfg.belief_width,) * cfg.belief_layers, cfg.belief_frames,
-                       cfg.belief_head, cfg.belief_table, cfg.belief_action_hidden)
+                       cfg.belief_action_hidden)
     # jitted: op by op, the belief heads' init scores all 645 actions' features eagerly
     # (10.7 s for the gated preset's network against 1.2 s jitted, bit for bit the same
     # parameters; 2.0 against 0.8 s for the RQN)

@@ -5,10 +5,7 @@ count of completed episodes reaches a target (``chunk_episodes`` more than at it
 Each step, for all E episodes at once (the environment is vmapped):
 
 1. epsilon-greedy actions from the online Q-network (epsilon from completed episodes);
-2. ``env.step``; the transitions (obs, action, reward, next obs, done). With
-   ``reward_target="expected"`` it is ``env.step_expected`` and the transition's reward is
-   the action's expected reward under the belief before it (:mod:`physim.expected_gain`);
-   the episode itself (its stopping rule, its records) still runs on the realized reward;
+2. ``env.step``; the transitions (obs, action, reward, next obs, done);
 3. learning: without replay one Adam step on the step's E transitions (``paper``: E = 1, one
    online transition per update); with replay, add them and take ``updates_per_step`` Adam
    steps on uniform minibatches once the buffer holds one batch;
@@ -33,7 +30,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 from typing import Optional
 
 import chex
@@ -43,13 +39,10 @@ import numpy as np
 from physim._brax import State  # brax's, without mujoco's import-time print
 from flax import struct
 
-from agents.dqn import learner, exploration
-from agents.planning import search
+from agents.dqn import exploration, learner, replay as rb
 from agents.sharding import Layout, abstract
-from agents.dqn import replay as rb
 from agents.dqn.learner import QTrainState
 from agents.dqn.networks import program_model, uses_target_network
-from physim import belief_obs, observer as O
 
 RECORD_FIELDS = ("target_bits", "mismatched_bits", "steps", "loss", "epsilon", "condition")
 
@@ -142,119 +135,25 @@ def _select(mask, new, old):
     return jax.tree.map(pick, new, old)
 
 
-def _with_labelled(cfg, env, state: State, trans: rb.Transitions, key, key_truth,
-                   layout: Layout, q=None) -> rb.Transitions:
-    """The step's E transitions followed by E x M labelled ones (M = ``cfg.label_actions``):
-    per episode M actions drawn uniformly from its state before the step (with
-    ``cfg.label_top`` = N > 0, the first N of them are the episode's N largest Q, from
-    ``q`` float32 [E, A]), each with its
-    expected reward (:meth:`physim.env.PhysimEnv.expected_reward`), or with
-    ``cfg.label_hypotheses`` its search score (:func:`_subset_labels`); done = 1 (not taken:
-    no next state; gamma is 0). Returns Transitions [E * (1 + M)]."""
-    e, m = cfg.n_envs, cfg.label_actions
-    extra = exploration.random_actions(key, (e * m,))                     # [E * M]
-    if cfg.label_top:
-        top = jax.lax.top_k(q, cfg.label_top)[1].astype(extra.dtype)      # [E, N]
-        extra = jnp.concatenate([top, extra.reshape(e, m)[:, cfg.label_top:]],
-                                axis=1).reshape(e * m)
-    if cfg.label_hypotheses:
-        gains = _subset_labels(cfg, env, state, extra.reshape(e, m), key_truth,
-                               layout).reshape(e * m)
-    else:
-        # each episode's state M times over, one flat batch (the observer's batching of
-        # the pruned simulation then sees one batch axis, as in a step)
-        states = jax.tree.map(lambda x: jnp.repeat(x, m, axis=0), state)
-        score = lambda st, a, k: env.expected_reward(st, a, k, cfg.expected_truths)  # noqa: E731
-        gains = layout.map_envs(score)(states, extra, jax.random.split(key_truth, e * m))
-    obs = jnp.repeat(trans.obs, m, axis=0)                                # [E * M, D]
-    labelled = rb.Transitions(obs=obs, action=extra, reward=gains, next_obs=obs,
-                              done=jnp.ones((e * m,), jnp.float32))
-    return jax.tree.map(lambda a, b: jnp.concatenate([a, b]), trans, labelled)
-
-
-def labelled_groups(cfg, buf: rb.ReplayBuffer):
-    """The states whose labelled actions a run's replay holds, in insertion order (oldest
-    first), as numpy arrays: obs float32 [S, D], actions int32 [S, M], labels float32 [S, M]
-    (M = ``cfg.label_actions``; with ``label_top`` = N the first N of each row are the network's
-    N best actions when the state was visited, the rest uniform draws). Each environment step
-    added E taken transitions then E x M labelled ones (:func:`_with_labelled`), so the whole
-    steps still in the buffer are read back from its insertion pointer."""
-    if not cfg.label_actions:
-        raise ValueError("the run has no labelled actions (label_actions = 0)")
-    e, m = cfg.n_envs, cfg.label_actions
-    per = e * (1 + m)
-    size, cap = int(buf.size), buf.capacity
-    n_steps = size // per
-    first = (int(buf.insert) - n_steps * per) % cap if size == cap else 0
-    rows = (first + np.arange(n_steps)[:, None, None] * per + e
-            + np.arange(e)[None, :, None] * m + np.arange(m)[None, None, :]) % cap
-    rows = rows.reshape(n_steps * e, m)
-    data = jax.tree.map(np.asarray, buf.data)
-    return data.obs[rows[:, 0]], data.action[rows], data.reward[rows]
-
-
-def _subset_labels(cfg, env, state: State, actions, key, layout: Layout):
-    """Search scores of each episode's labelled actions (actions int32 [E, M]; returns
-    float32 [E, M], bits): :func:`agents.planning.search.subset_gains` over the episode's
-    ``cfg.label_hypotheses`` most probable hypotheses (at most H), the most probable as the
-    truth, all M actions of a state in one simulation."""
-    space = O.space_arrays(env.space)
-    scfg = search.SearchConfig(proposals=1, hypotheses=min(cfg.label_hypotheses, space.size),
-                               top_k=1)
-    force = jnp.asarray(env.target == "force")
-
-    def one(st, acts, k):
-        ep = st.pipeline_state
-        return search.subset_gains(scfg, env.cfg_world, env.cfg_obs, space, force, ep.belief,
-                                   ep.world, ep.cursor, acts, k)["gain"]
-
-    return layout.map_envs(one)(state, actions, jax.random.split(key, cfg.n_envs))
-
-
-def _per_remaining_bit(env, trans: rb.Transitions) -> rb.Transitions:
-    """``reward_scale="remaining"``: each transition's reward divided by the target entropy
-    left in its state (bits, read from its belief observation; at least 5% of the prior's,
-    which the stopping rule keeps a state above)."""
-    space = env.space
-    prior = math.log2(space.n_masses if env.target == "mass" else space.n_forces)
-    h = belief_obs.target_entropy_bits(trans.obs[..., env.frames_size:], space.n_masses,
-                                       space.n_forces, env.target)
-    return trans.replace(reward=trans.reward / jnp.maximum(h, 0.05 * prior))
-
-
 def env_step(cfg, env, carry: Carry, rec: Records, chunk_start,
              layout: Layout = Layout(), online_boot=None, active=None) -> tuple[Carry, Records]:
     """One environment step of all E episodes, with learning and bookkeeping
     (``online_boot``: as in :func:`agents.dqn.learner.update`; ``active`` bool []: False when the
     caller discards this step, so the environment simulates no hypotheses; see
     :func:`run_chunk`)."""
-    if cfg.reward_target == "expected":
-        key, k_act, k_learn, k_reset, k_truth = jax.random.split(carry.key, 5)
-    else:  # the same four keys as before the option existed: runs stay bit for bit
-        key, k_act, k_learn, k_reset = jax.random.split(carry.key, 4)
+    key, k_act, k_learn, k_reset = jax.random.split(carry.key, 4)
     state = carry.env
     obs = state.obs                                                  # [E, D]
     eps = exploration.epsilon(cfg, carry.n_completed)
     q = learner.q_values(carry.ts, obs)                                  # [E, A]
     action = exploration.epsilon_greedy(k_act, q, eps)               # [E]
-    if cfg.reward_target == "expected":
-        step = functools.partial(env.step_expected, n_truths=cfg.expected_truths)
-        nxt, learn_reward, _ = layout.map_envs(step)(state, action,
-                                                     jax.random.split(k_truth, cfg.n_envs))
-    elif active is None:
+    if active is None:
         nxt = layout.map_envs(env.step)(state, action)
-        learn_reward = nxt.reward
     else:
         nxt = layout.map_envs(env.step)(state, action,
                                         jnp.broadcast_to(active, (cfg.n_envs,)))
-        learn_reward = nxt.reward
-    trans = rb.Transitions(obs=obs, action=action, reward=learn_reward, next_obs=nxt.obs,
+    trans = rb.Transitions(obs=obs, action=action, reward=nxt.reward, next_obs=nxt.obs,
                            done=nxt.done)
-    if cfg.label_actions:  # more keys only with the option: runs without it stay bit for bit
-        key, k_lab, k_lab_truth = jax.random.split(key, 3)
-        trans = _with_labelled(cfg, env, state, trans, k_lab, k_lab_truth, layout, q)
-    if cfg.reward_scale == "remaining":
-        trans = _per_remaining_bit(env, trans)
     ts, buf, loss, updated = _learn(cfg, carry.ts, carry.replay, trans, k_learn, layout,
                                     online_boot)
     loss_sum = carry.loss_sum + jnp.where(updated, loss, 0.0)

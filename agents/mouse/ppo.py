@@ -1,4 +1,4 @@
-"""brax's PPO on the free-mouse task (issue 18): its settings, networks and trained policies.
+"""brax's PPO on the free-mouse task: its settings, networks and trained policies.
 
 The trainer is ``brax.training.agents.ppo.train.train``, imported and called unchanged
 (:func:`ppo_kwargs` gives its keyword arguments); the networks are brax's
@@ -40,9 +40,8 @@ from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 from brax.training.agents.ppo import networks as ppo_networks
 
 from agents.mouse import scripted as mouse_scripted, ppo_compat
-from agents.dqn.config import (TrainConfig, config_from_json, make_env as make_discrete_env,
-                           parse_hypotheses)
-from physim.conditions import SPLITS
+from agents.config_json import config_from_json
+from physim.conditions import SPLITS, named_split, parse_hypotheses
 from physim.mouse import MAX_WINDOWS, MOUSE_FEATURES, WINDOW_FRAMES, MouseEnv
 from physim.physics.state import N_PUCKS
 from physim.observer import TARGETS
@@ -222,8 +221,10 @@ def make_eval_env(cfg: MousePPOConfig, split: str = "test") -> MouseEnv:
 
 @functools.lru_cache(maxsize=8)
 def _make_env(task: str, hypotheses: str, split: str, observation: str) -> MouseEnv:
-    discrete = make_discrete_env(TrainConfig(task=task, hypotheses=hypotheses), split)
-    return MouseEnv(task, split=split, space=discrete.space, conditions=discrete.conditions,
+    space, conditions = named_split(hypotheses, split)
+    if space is None:
+        return MouseEnv(task, split=split, observation=observation)
+    return MouseEnv(task, split=split, space=space, conditions=conditions,
                     observation=observation)
 
 

@@ -1,4 +1,4 @@
-"""Proposal and search: a trained Q-network proposes, a small simulation chooses (issue 16).
+"""Proposal and search: a trained Q-network proposes, a small simulation chooses.
 
 The belief network's order over the 645 actions carries signal, but it scores each action
 less well than the planner, which simulates it (docs/agents.md). The search policy keeps the

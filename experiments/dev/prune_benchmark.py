@@ -16,7 +16,7 @@ Modes (``--what``), each printing one JSON line:
   and full marginals (mass and force) after any action.
 * ``alive``: how many hypotheses each margin would keep, under random play on the split.
 
-Examples (reference space, 2-core CPU; the numbers are in docs/observer_pruning.md):
+Examples (reference space, 2-core CPU; the numbers are in docs/observer.md):
 
     python -m experiments.dev.prune_benchmark --what train --task mass --rounds 5
     python -m experiments.dev.prune_benchmark --what games --policy random --task mass

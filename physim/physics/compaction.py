@@ -65,12 +65,8 @@ def on_subset(mask, fn, ops, out, cap: int):
     (padding entries must be harmless; their results are dropped). The masked worlds are
     taken ``cap`` at a time in a ``lax.while_loop`` (no pass when the mask is empty).
 
-    One loop for every batch size, so ``fn`` is compiled once. Small batches (one observer
-    episode) had a three-way switch until 2026-12-21: nothing, one gathered buffer of
-    ``cap``, or ``fn`` on all N worlds in one pass. That put the general contact solver
-    twice in every frame's program (a quarter of env.step's HLO); since the observer
-    simulates pruned blocks of 512 worlds, the loop is as fast (docs/observer_pruning.md,
-    "Compile time").
+    One loop for every batch size, so ``fn`` is compiled once: a separate path for small
+    batches would put the general contact solver twice in every frame's program.
     """
     return _on_subset_loop(mask, fn, ops, out, cap)
 

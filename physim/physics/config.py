@@ -8,7 +8,7 @@ import math
 
 @dataclasses.dataclass(frozen=True)
 class WorldConfig:
-    """Constants of the puck world (SPEC section 1). Defaults reproduce the paper's Box2D scene.
+    """Constants of the puck world (docs/spec.md, section 1). Defaults reproduce the paper's Box2D scene.
 
     Every field is static: changing one recompiles. Lengths in metres, time in seconds.
     """

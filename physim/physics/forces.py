@@ -1,4 +1,4 @@
-"""Pairwise inverse-square forces and the cursor impulse (SPEC section 1).
+"""Pairwise inverse-square forces and the cursor impulse (docs/spec.md, section 1).
 
 Internal layout: every array is per puck (a tuple of four) and of shape [B], the flat batch,
 so that XLA vectorises over worlds.
