@@ -78,8 +78,7 @@ Public API:
   :func:`target_rewards`, :func:`check_target`; :data:`PRUNE_MARGIN`;
 * building blocks: :func:`speed_direction`, :func:`wrap_angle`, :func:`observation_features`,
   :func:`simulate_windows`, :func:`simulate_log_likelihood`, :func:`pool_log_likelihood`,
-  :func:`update_posterior`, :func:`marginals`, :func:`entropy_bits`, :func:`posterior_summary`,
-  :func:`map_hypothesis`.
+  :func:`update_posterior`, :func:`marginals`, :func:`entropy_bits`, :func:`posterior_summary`.
 """
 
 from __future__ import annotations
@@ -331,14 +330,6 @@ def _window_errors(vel):
     d_angle = jnp.square(wrap_angle(phi[:, :, 1:] - phi[:, :, :1]))
     sq_speed = functools.reduce(jnp.add, [d_speed[r] for r in range(vel.shape[0])])
     sq_angle = functools.reduce(jnp.add, [d_angle[r] for r in range(vel.shape[0])])
-    return sq_speed, sq_angle
-
-
-def _window_errors_reduce(vel):
-    """The same with jnp.sum over frames (reference for tests and benchmarks)."""
-    m, phi = speed_direction(vel)
-    sq_speed = jnp.sum(jnp.square(m[:, :, 1:] - m[:, :, :1]), axis=0)
-    sq_angle = jnp.sum(jnp.square(wrap_angle(phi[:, :, 1:] - phi[:, :, :1])), axis=0)
     return sq_speed, sq_angle
 
 
@@ -678,11 +669,6 @@ def posterior_summary(obs_state: ObserverState, n_masses: int, n_forces: int) ->
     return dict(posterior=jnp.exp(obs_state.log_posterior), log_mass_marginal=log_mass,
                 log_force_marginal=log_force, mass_entropy=entropy_bits(log_mass),
                 force_entropy=entropy_bits(log_force))
-
-
-def map_hypothesis(obs_state: ObserverState):
-    """int32 [...]: the flat index of the most probable hypothesis."""
-    return jnp.argmax(obs_state.log_posterior, axis=-1).astype(jnp.int32)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
