@@ -95,7 +95,8 @@ class Scale:
     # time one decision of the belief network against the planner's scoring (--full)
     decision_cost: bool = True
     # the belief runs also play their test games with agents.planning.search: the network's this many
-    # best actions simulated over SEARCH_HYPOTHESES hypotheses (0: not)
+    # best actions, each simulated over the 32 most probable hypotheses (0: not); the 32 is
+    # agents.planning.search.SearchConfig.hypotheses, evaluate's --search-hypotheses default
     search: int = SEARCH_PROPOSALS
 
     def models(self) -> tuple[str, ...]:
