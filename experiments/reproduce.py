@@ -405,7 +405,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m experiments.reproduce",
                                  description="Train, evaluate and report the paper's results.")
     mode = ap.add_mutually_exclusive_group()
-    mode.add_argument("--quick", action="store_true", help="small scale (default), ~10 min")
+    mode.add_argument("--quick", action="store_true", help="small scale (default), about 5 min")
     mode.add_argument("--full", action="store_true", help="the paper's scale, 3 seeds")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--jobs", type=int, default=2, help="processes at a time (one per core)")
