@@ -1,8 +1,16 @@
 """Train a Q-learning agent on the active-inference task (docs/spec.md, section 5).
 
-    python -m experiments.train --task {mass,force} --model {mlp,mlp_target,rqn} \\
-        --episodes N --seed S --preset {paper,fast} --out DIR [--seeds K] [--resume] \
-        [--checkpoint-every SECONDS] [--devices N] [--distributed [--coordinator HOST:PORT --num-processes P --process-id I]]
+    python -m experiments.train --task {mass,force} --model {mlp,mlp_target,rqn,belief} \\
+        --episodes N --seed S --preset {paper,fast,belief} --out DIR [--seeds K] [--resume] \\
+        [--n-envs N] [--hypotheses {reference,small:MxF}] [--frames F] [--chunk-episodes C] \\
+        [--set FIELD=VALUE ...] [--no-progress] [--checkpoint-every SECONDS] [--devices N] \\
+        [--distributed [--coordinator HOST:PORT --num-processes P --process-id I]]
+
+The models: the paper's ``mlp``, ``mlp_target`` and ``rqn`` (on the frames) and ``belief`` (on
+frames + belief). The presets: ``paper``, ``fast`` and ``belief``; without ``--preset`` a
+``belief`` model trains with ``belief``, the others with ``paper``, and without
+``--episodes`` for the preset's budget (1,000 episodes for ``paper`` and ``fast``, 800 for
+``belief``). ``--task`` defaults to ``mass``, ``--model`` to ``rqn``, ``--seed`` to 0.
 
 Writes ``DIR/config.json``, ``DIR/metrics.jsonl`` (one line per training episode: episode,
 target_bits, mismatched_bits, steps, loss, epsilon, condition, seed) and ``DIR/checkpoint/``
