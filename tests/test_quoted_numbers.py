@@ -100,6 +100,19 @@ def test_the_readme_table_is_the_reproductions():
         assert rows[label] == readme_row(policy), label
 
 
+def frames(x) -> str:
+    """Actions to 95% as frames (40 a discrete action)."""
+    return f"{round(40 * x)}"
+
+
+def one_in(x) -> str:
+    return f"1/{x:.0f}"
+
+
+def p_rough(p) -> str:
+    return f"{p:.0e}".replace("e-0", "e-")
+
+
 def _decision(task, key):
     return f"decision_cost/{task}/{key}"
 
@@ -131,6 +144,28 @@ for _task in ("mass", "force"):
                ("docs/agents.md", _decision(_task, "ratio"), times),
                ("docs/agents.md", _decision(_task, "search_s"), ms),
                ("docs/agents.md", _decision(_task, "search_ratio"), times)]
+
+
+for _task in ("mass", "force"):
+    for _policy in ("random", "belief", "eig"):
+        QUOTES.append(("docs/mouse.md", SIDE.format(task=_task, policy=_policy)
+                       + "done_step/mean", frames))
+    for _policy in ("random", "rqn", "belief", "eig"):
+        QUOTES.append(("docs/results/README.md", SIDE.format(task=_task, policy=_policy)
+                       + "done_step/mean", f2))
+    QUOTES.append(("docs/results/README.md", SIDE.format(task=_task, policy="rqn")
+                   + "vs_random/p", p_value))
+    for _policy in ("belief", "belief_search"):
+        QUOTES.append(("docs/results/README.md", SIDE.format(task=_task, policy=_policy)
+                       + "ratio_to_eig", ratio))
+QUOTES += [("docs/results/README.md", _decision("mass", "policy_s"), ms),
+           ("docs/results/README.md", _decision("mass", "planner_s"), seconds),
+           ("docs/results/README.md", _decision("mass", "ratio"), one_in),
+           ("docs/results/README.md", _decision("mass", "search_s"), ms),
+           ("docs/results/README.md", _decision("mass", "search_ratio"), one_in),
+           ("docs/results/README.md", "distance_both_tasks/start/mean", f2),
+           ("docs/results/README.md", "distance_both_tasks/end/mean", f2),
+           ("docs/results/README.md", "distance_both_tasks/welch/p", p_rough)]
 
 
 @pytest.mark.parametrize("doc, path, fmt", QUOTES,
