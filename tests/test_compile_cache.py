@@ -1,0 +1,56 @@
+"""physim.compile_cache: where the default persistent compilation cache lives, and that a
+second process loads the programs the first compiled."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from physim import compile_cache
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_folder_follows_the_environment(tmp_path):
+    home = {"XDG_CACHE_HOME": str(tmp_path)}
+    assert compile_cache.cache_dir(home) == tmp_path / "physim" / "jax"
+    assert compile_cache.cache_dir({**home, "PHYSIM_COMPILE_CACHE": str(tmp_path / "c")}) == \
+        tmp_path / "c"
+    for off in ("off", "0", "False", "no", ""):
+        assert compile_cache.cache_dir({**home, "PHYSIM_COMPILE_CACHE": off}) is None
+    assert compile_cache.cache_dir({**home, "JAX_COMPILATION_CACHE_DIR": "/x"}) is None
+
+
+CHILD = r"""
+import json, time
+t = time.perf_counter()
+import jax, jax.numpy as jnp, physim
+cfg = physim.WorldConfig()
+s = physim.PuckState(pos=jnp.array([[1., 1.], [2., 1.], [3., 2.], [4., 3.]]), vel=jnp.zeros((4, 2)))
+f = jax.jit(lambda s: physim.step(cfg, s, jnp.ones(4), jnp.zeros((4, 4)), 1, jnp.array([2., 2.])))
+x = f(s).pos.block_until_ready()
+print(json.dumps(dict(dir=jax.config.jax_compilation_cache_dir, x=x.tolist())))
+"""
+
+
+def _child(env):
+    env = {k: v for k, v in {**os.environ, **env}.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    p = subprocess.run([sys.executable, "-c", CHILD], cwd=ROOT, env=env, capture_output=True,
+                       text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def test_a_second_process_loads_what_the_first_compiled(tmp_path):
+    env = {"XDG_CACHE_HOME": str(tmp_path)}
+    first = _child(env)
+    folder = tmp_path / "physim" / "jax"
+    assert first["dir"] == str(folder)
+    kept = sorted(p.name for p in folder.iterdir())
+    assert kept  # the step program (a small one) is kept
+    second = _child(env)
+    assert second["x"] == first["x"]
+    assert sorted(p.name for p in folder.iterdir()) == kept  # loaded, nothing new compiled
+    off = _child({**env, "PHYSIM_COMPILE_CACHE": "off"})
+    assert off["dir"] is None and off["x"] == first["x"]
