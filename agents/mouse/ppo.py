@@ -84,6 +84,29 @@ def physical_inputs() -> np.ndarray:
     return np.asarray([True] * frames + belief + [True] * mouse)
 
 
+def _check_residual(residual: str, residual_inputs: str = "all", observation=None,
+                    inputs: tuple = RESIDUAL_INPUTS) -> None:
+    """ValueError unless ``residual`` is one of RESIDUALS and ``residual_inputs`` one of
+    ``inputs``, a value other than "all" going with a residual policy. Where the run's
+    ``observation`` is given (None: not known here), residual_inputs other than "all" and
+    ``residual="scripted_uncertain"`` also need it to be "frames+belief"."""
+    if residual not in RESIDUALS:
+        raise ValueError(f"residual must be one of {RESIDUALS}, got {residual!r}")
+    if residual_inputs not in inputs:
+        raise ValueError(f"residual_inputs must be one of {inputs}, got {residual_inputs!r}")
+    belief = observation in (None, "frames+belief")
+    if residual_inputs != "all" and (not residual or not belief):
+        got = f"residual={residual!r}" + ("" if observation is None
+                                          else f", observation={observation!r}")
+        raise ValueError(f'residual_inputs={residual_inputs!r} masks the belief summary of a '
+                         'residual policy: it needs a residual and observation="frames+belief" '
+                         f'(got {got})')
+    if residual == "scripted_uncertain" and not belief:
+        raise ValueError('residual="scripted_uncertain" reads the belief summary: it needs '
+                         f'observation="frames+belief", got {observation!r} (residual='
+                         '"" or "scripted" for a policy without it)')
+
+
 @dataclasses.dataclass(frozen=True)
 class MousePPOConfig:
     """Settings of one PPO run on the mouse task (``DIR/config.json``). Checked on creation
@@ -137,24 +160,11 @@ class MousePPOConfig:
     residual_inputs: str = AUTO
 
     def __post_init__(self):
-        if self.residual not in RESIDUALS:
-            raise ValueError(f"residual must be one of {RESIDUALS}, got {self.residual!r}")
         if self.residual_inputs == AUTO:
             object.__setattr__(self, "residual_inputs", "physical" if self.residual and (
                 self.observation == "frames+belief") else "all")
-        if self.residual_inputs not in RESIDUAL_INPUTS:
-            raise ValueError(f"residual_inputs must be one of {RESIDUAL_INPUTS + (AUTO,)}, "
-                             f"got {self.residual_inputs!r}")
-        if self.residual_inputs != "all" and (not self.residual
-                                              or self.observation != "frames+belief"):
-            raise ValueError(f'residual_inputs={self.residual_inputs!r} masks the belief '
-                             'summary of a residual policy: it needs a residual and '
-                             f'observation="frames+belief" (got residual={self.residual!r}, '
-                             f'observation={self.observation!r})')
-        if self.residual == "scripted_uncertain" and self.observation != "frames+belief":
-            raise ValueError('residual="scripted_uncertain" reads the belief summary: it needs '
-                             f'observation="frames+belief", got {self.observation!r} (residual='
-                             '"" or "scripted" for a policy without it)')
+        _check_residual(self.residual, self.residual_inputs, self.observation,
+                        inputs=RESIDUAL_INPUTS + (AUTO,))
         if self.kind != RUN_KIND:
             raise ValueError(f"MousePPOConfig.kind must be {RUN_KIND!r}, got {self.kind!r}")
         if self.task not in TARGETS:
@@ -256,6 +266,7 @@ def clipped_ppo_networks(observation_size, action_size,
     other arguments are ``make_ppo_networks``'s (their defaults too), named here so that
     brax's checkpoint records them. ``residual`` and ``residual_inputs``: as
     :class:`MousePPOConfig`'s, with the controller's task ``residual_task``."""
+    _check_residual(residual, residual_inputs)
     if obs_clip > 0 or obs_min_std > 0:
         inner = preprocess_observations_fn
 
@@ -271,11 +282,6 @@ def clipped_ppo_networks(observation_size, action_size,
         observation_size, action_size, preprocess_observations_fn=preprocess_observations_fn,
         policy_hidden_layer_sizes=policy_hidden_layer_sizes,
         value_hidden_layer_sizes=value_hidden_layer_sizes, init_noise_std=init_noise_std)
-    if residual not in RESIDUALS:
-        raise ValueError(f"residual must be one of {RESIDUALS}, got {residual!r}")
-    if residual_inputs not in RESIDUAL_INPUTS:
-        raise ValueError(f"residual_inputs must be one of {RESIDUAL_INPUTS}, got "
-                         f"{residual_inputs!r}")
     if residual:
         aim = "uncertain" if residual == "scripted_uncertain" else "far"
         controller = mouse_scripted.scripted_mouse_policy(aim=aim, task=residual_task)
@@ -287,8 +293,6 @@ def clipped_ppo_networks(observation_size, action_size,
                                  f'"frames+belief" observation, got {observation_size}')
         nets = nets.replace(policy_network=_scripted_residual(nets.policy_network, controller,
                                                               keep))
-    elif residual_inputs != "all":
-        raise ValueError(f"residual_inputs={residual_inputs!r} needs a residual policy")
     return nets
 
 
