@@ -594,18 +594,25 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _check_output(ap, args) -> None:
+    """``--out`` (a known extension, in a writable directory) and the drawing options
+    (``--fps``, ``--dpi``, ``--every``): usage errors, exit 2."""
+    from experiments.runs import check_writable
+
+    if args.out.suffix.lower() not in EXTENSIONS:
+        ap.error(f"--out: unknown extension {args.out.suffix!r} (expected .mp4 or .gif)")
+    check_writable(ap, args.out.parent)
+    if args.fps <= 0 or args.dpi <= 0 or args.every < 1:
+        ap.error("--fps and --dpi must be > 0 and --every >= 1")
+
+
 def _config(ap, args):
     """The TrainConfig (and run dir or None) from the arguments; usage errors exit 2."""
     from agents.dqn.config import TrainConfig, make_config
 
     if (args.run is None) == (args.model is None):
         ap.error("give exactly one of --run DIR or --model {random,eig}")
-    if args.out.suffix.lower() not in EXTENSIONS:
-        ap.error(f"--out: unknown extension {args.out.suffix!r} (expected .mp4 or .gif)")
-    from experiments.runs import check_writable
-    check_writable(ap, args.out.parent)
-    if args.fps <= 0 or args.dpi <= 0 or args.every < 1:
-        ap.error("--fps and --dpi must be > 0 and --every >= 1")
+    _check_output(ap, args)
     if args.run is not None:
         for name in ("task", "hypotheses", "frames"):
             if getattr(args, name) is not None:
@@ -643,12 +650,7 @@ def _mouse_game(ap, args) -> Game:
     exit 2 before anything is compiled."""
     from agents.mouse import evaluation as mouse_evaluation, ppo as mouse_ppo
 
-    if args.out.suffix.lower() not in EXTENSIONS:
-        ap.error(f"--out: unknown extension {args.out.suffix!r} (expected .mp4 or .gif)")
-    from experiments.runs import check_writable
-    check_writable(ap, args.out.parent)
-    if args.fps <= 0 or args.dpi <= 0 or args.every < 1:
-        ap.error("--fps and --dpi must be > 0 and --every >= 1")
+    _check_output(ap, args)
     if args.frames is not None:
         ap.error("--frames: a mouse game's windows are 10 frames")
     if args.run is not None:
