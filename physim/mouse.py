@@ -84,7 +84,7 @@ from physim import observer as O
 from physim.actions import (DEFAULT_FRAMES, N_ACTIONS, N_OBJECTS, action_offsets, clip_cursor,
                             progress)
 from physim.conditions import ConditionSet
-from physim.env import DONE_FRACTION, MAX_ACTIONS, EpisodeState, PhysimEnv
+from physim.env import MAX_ACTIONS, EpisodeState, PhysimEnv
 from physim.hypotheses import HypothesisSpace
 from physim.physics.config import WorldConfig
 from physim.physics.state import N_PUCKS
@@ -357,8 +357,6 @@ class MouseEnv(Env):
         return state.replace(pipeline_state=ms, obs=self._obs(ms, frames), reward=reward,
                              done=done.astype(jnp.float32), metrics=metrics, info=new_info)
 
-
-assert MAX_WINDOWS * WINDOW_FRAMES == 960 and DONE_FRACTION == 0.95
 
 brax.envs.register_environment("physim_mass_mouse", functools.partial(MouseEnv, target="mass"))
 brax.envs.register_environment("physim_force_mouse",

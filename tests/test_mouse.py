@@ -15,8 +15,9 @@ from agents.mouse.ppo import MousePPOConfig, is_mouse_run, make_env
 from agents.mouse.scripted import scripted_mouse_policy
 from physim import observer as O
 from physim.actions import encode_action
-from physim.mouse import (ACTION_SIZE, MAX_CURSOR_SPEED, MAX_WINDOWS, MouseEnv, clean_action,
-                          grab, window_path)
+from physim.env import DONE_FRACTION
+from physim.mouse import (ACTION_SIZE, MAX_CURSOR_SPEED, MAX_WINDOWS, WINDOW_FRAMES, MouseEnv,
+                          clean_action, grab, window_path)
 
 SMALL = "small:4x4"
 
@@ -256,7 +257,8 @@ def test_window_path_and_limits():
     assert path.shape == (10, 2)
     np.testing.assert_allclose(np.asarray(path[0]), [1.1, 0.8], rtol=1e-6)
     np.testing.assert_allclose(np.asarray(path[-1]), [2.0, 0.25], rtol=1e-6)  # y clipped
-    assert MAX_WINDOWS == 96
+    # an episode is the discrete task's 24 actions x 40 frames: 96 windows, 960 frames
+    assert MAX_WINDOWS == 96 and MAX_WINDOWS * WINDOW_FRAMES == 960
 
 
 def test_brax_training_wrappers_and_auto_reset(env):
@@ -298,6 +300,8 @@ def test_env_done_at_95_percent(env, step):
         if float(s.done):
             break
     assert float(s.done) == 1.0
+    assert DONE_FRACTION == 0.95
+    assert env.done_threshold == pytest.approx(0.95 * env.initial_entropy)
     assert float(s.info["cum_reward"]) >= env.done_threshold or int(s.info["windows"]) == 96
     assert int(s.info["done_frame"]) == 10 * int(s.info["windows"]) <= 960
 
