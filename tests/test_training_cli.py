@@ -255,6 +255,12 @@ def test_an_earlier_config_loads_when_its_removed_options_were_off():
     assert TrainConfig.from_json(json.dumps(old)) == make_config("belief")
     with pytest.raises(ValueError, match="label_actions"):
         TrainConfig.from_json(json.dumps(dict(fields, label_actions=4)))
+    with pytest.raises(ValueError, match="belief_head"):
+        TrainConfig.from_json(json.dumps(dict(fields, belief_head="near")))
+    # the earlier dataclass defaults, written by every run: the head is the belief model's
+    rqn = json.loads(make_config("fast").to_json())
+    old_rqn = dict(rqn, belief_head="actions", belief_table=True, expected_truths=8)
+    assert TrainConfig.from_json(json.dumps(old_rqn)) == make_config("fast")
     with pytest.raises(ValueError, match="unknown TrainConfig fields"):
         TrainConfig.from_json(json.dumps(dict(fields, warp_drive=1)))
 

@@ -63,11 +63,14 @@ _PRESET_FIELDS = {
                    chunk_episodes=40),
 }
 
-# Options that earlier versions wrote into config.json, with the value that left them off:
-# a run that had them off loads (the field is dropped), one that used them is refused.
+# Options that earlier versions wrote into config.json, with the value that left them off
+# (for the belief network's head: its one head; None: meant nothing alone): a run that had
+# them off loads (the field is dropped), one that used them is refused. The head fields mean
+# nothing for the other models.
 _REMOVED_FIELDS = {"belief_head": "gated", "belief_table": False, "label_actions": 0,
                    "label_hypotheses": 0, "label_top": 0, "reward_target": "realized",
-                   "reward_scale": "bits", "expected_truths": 8, "train_conditions": 0}
+                   "reward_scale": "bits", "expected_truths": None, "train_conditions": 0}
+_BELIEF_ONLY = ("belief_head", "belief_table")
 
 
 def _int_at_least(name: str, v, low: int) -> None:
@@ -157,7 +160,12 @@ class TrainConfig:
     def from_json(cls, text: str) -> "TrainConfig":
         fields = json.loads(text)
         for name, off in _REMOVED_FIELDS.items():
-            if name in fields and fields.pop(name) != off:
+            if name not in fields:
+                continue
+            value = fields.pop(name)
+            if name in _BELIEF_ONLY and fields.get("model") != "belief":
+                continue
+            if off is not None and value != off:
                 raise ValueError(f"config.json sets {name}, an option physim no longer has: "
                                  "the run needs the version of physim that trained it")
         return config_from_json(cls, json.dumps(fields))
