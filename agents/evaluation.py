@@ -5,7 +5,8 @@ one is done (at most 24 actions); after an episode's ``done`` its steps simulate
 hypotheses (``PhysimEnv.step``'s ``active``) and are not recorded. A :class:`Policy` is an action function and its parameters; :func:`greedy_policy`
 (a trained Q-network, no exploration) and :func:`random_policy` (the baseline) make them.
 Compiled programs are cached per (environment, action function), so evaluating several runs
-of one model compiles once.
+of one model compiles once. :func:`play_until_done` is the loop itself, for any environment
+whose games step together and record per step.
 """
 
 from __future__ import annotations
@@ -92,35 +93,62 @@ def _play_fn(env, act):
         state = jax.vmap(env_t.reset_to)(conditions)
         z_i = jnp.zeros((n, MAX_ACTIONS), jnp.int32)
         z_f = jnp.zeros((n, MAX_ACTIONS), jnp.float32)
-        init = (state, key, jnp.zeros((), jnp.int32), jnp.zeros((n,), bool), z_i, z_f, z_f,
-                jnp.full((n,), MAX_ACTIONS, jnp.int32), z_f, z_f)
+        buffers = dict(actions=z_i, target_bits=z_f, mismatched_bits=z_f, nearest_start=z_f,
+                       nearest_end=z_f)
 
-        def cond(c):
-            return (c[2] < MAX_ACTIONS) & ~jnp.all(c[3])
-
-        def body(c):
-            state, key, t, ended, acts, tgt, mis, done_step, near0, near1 = c
-            key, k = jax.random.split(key)
-            a = act(params, k, state)
-            live = ~ended
-            nxt = jax.vmap(env_t.step)(state, a, live)
+        def record(state, a, nxt, live):
             obj = action_object(a)
-            near0 = near0.at[:, t].set(nearest_distance(state.pipeline_state.world.pos, obj))
-            near1 = near1.at[:, t].set(nearest_distance(nxt.pipeline_state.world.pos, obj))
-            acts = acts.at[:, t].set(jnp.where(live, a, 0))
-            tgt = tgt.at[:, t].set(jnp.where(live, nxt.reward, 0.0))
-            mis = mis.at[:, t].set(jnp.where(live, nxt.metrics["mismatched_bits"], 0.0))
-            now = live & (nxt.done > 0)
-            done_step = jnp.where(now, t + 1, done_step)
-            return nxt, key, t + 1, ended | now, acts, tgt, mis, done_step, near0, near1
+            return dict(
+                actions=jnp.where(live, a, 0),
+                target_bits=jnp.where(live, nxt.reward, 0.0),
+                mismatched_bits=jnp.where(live, nxt.metrics["mismatched_bits"], 0.0),
+                nearest_start=nearest_distance(state.pipeline_state.world.pos, obj),
+                nearest_end=nearest_distance(nxt.pipeline_state.world.pos, obj))
 
-        out = jax.lax.while_loop(cond, body, init)
-        acts, tgt, mis, done_step, near0, near1 = out[4:]
-        solved = jnp.sum(tgt, axis=1) >= env_t.task_threshold()
-        return dict(actions=acts, target_bits=tgt, mismatched_bits=mis, done_step=done_step,
-                    solved=solved, nearest_start=near0, nearest_end=near1)
+        out, done_step = play_until_done(state, key, buffers,
+                                         lambda k, s: act(params, k, s),
+                                         jax.vmap(env_t.step), record)
+        solved = jnp.sum(out["target_bits"], axis=1) >= env_t.task_threshold()
+        return dict(out, done_step=done_step, solved=solved)
 
     return run
+
+
+def play_until_done(state, key, buffers: dict, act: Callable, step: Callable,
+                    record: Callable):
+    """Step N games together until every one is done or the buffers are full (traceable: the
+    loop of a jitted program; a ``lax.while_loop``).
+
+    ``state``: the N games' first brax State (leaves [N, ...]); ``buffers``: a dict of
+    [N, T, ...] arrays (what a step that never ran leaves; T, the most steps). Each step
+    splits ``key`` (``key, k = split(key)``), takes ``a = act(k, state)``, then
+    ``nxt = step(state, a, live)`` (``live`` bool [N]: the games not yet done) and writes
+    each entry of ``record(state, a, nxt, live)`` (a dict of [N, ...] arrays, the buffers'
+    keys) into its buffer's step column; a game is done after the step whose ``nxt.done``
+    is set. Returns (the buffers, done_step int32 [N]: the steps each game played, T for
+    one never done)."""
+    n, max_steps = jax.tree.leaves(buffers)[0].shape[:2]
+    init = (state, key, jnp.zeros((), jnp.int32), jnp.zeros((n,), bool), buffers,
+            jnp.full((n,), max_steps, jnp.int32))
+
+    def cond(c):
+        return (c[2] < max_steps) & ~jnp.all(c[3])
+
+    def body(c):
+        state, key, t, ended, bufs, done_step = c
+        key, k = jax.random.split(key)
+        a = act(k, state)
+        live = ~ended
+        nxt = step(state, a, live)
+        rows = record(state, a, nxt, live)
+        bufs = {name: buf.at[:, t].set(rows[name]) for name, buf in bufs.items()}
+        now = live & (nxt.done > 0)
+        done_step = jnp.where(now, t + 1, done_step)
+        return nxt, key, t + 1, ended | now, bufs, done_step
+
+    out = jax.lax.while_loop(cond, body, init)
+    return out[4], out[5]
+
 
 def nearest_distance(pos, obj):
     """Distance from puck ``obj - 1`` to its nearest other puck (NaN where obj = 0).

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from agents.evaluation import check_conditions
+from agents.evaluation import check_conditions, play_until_done
 from physim.mouse import ACTION_SIZE, MAX_WINDOWS, WINDOW_FRAMES, clean_action
 
 
@@ -70,40 +70,23 @@ def _play_fn(env, act):
         n = conditions.shape[0]
         state = jax.vmap(env.reset_to)(conditions)
         z_f = jnp.zeros((n, MAX_WINDOWS), jnp.float32)
-        init = dict(state=state, key=key, t=jnp.zeros((), jnp.int32),
-                    ended=jnp.zeros((n,), bool),
-                    actions=jnp.zeros((n, MAX_WINDOWS, ACTION_SIZE), jnp.float32),
-                    held=jnp.zeros((n, MAX_WINDOWS), jnp.int32),
-                    cursor=jnp.zeros((n, MAX_WINDOWS, 2), jnp.float32),
-                    target_bits=z_f, mismatched_bits=z_f,
-                    done_step=jnp.full((n,), MAX_WINDOWS, jnp.int32))
+        buffers = dict(actions=jnp.zeros((n, MAX_WINDOWS, ACTION_SIZE), jnp.float32),
+                       held=jnp.zeros((n, MAX_WINDOWS), jnp.int32),
+                       cursor=jnp.zeros((n, MAX_WINDOWS, 2), jnp.float32),
+                       target_bits=z_f, mismatched_bits=z_f)
 
-        def cond(c):
-            return (c["t"] < MAX_WINDOWS) & ~jnp.all(c["ended"])
-
-        def body(c):
-            key, k = jax.random.split(c["key"])
-            a = clean_action(act(params, k, c["state"].obs))
-            nxt = jax.vmap(env.step)(c["state"], a)
-            live = ~c["ended"]
-            t = c["t"]
-            now = live & (nxt.done > 0)
+        def record(state, a, nxt, live):
             keep = lambda new: jnp.where(live.reshape((n,) + (1,) * (new.ndim - 1)), new, 0)  # noqa: E731
-            return dict(
-                state=nxt, key=key, t=t + 1, ended=c["ended"] | now,
-                actions=c["actions"].at[:, t].set(keep(a)),
-                held=c["held"].at[:, t].set(keep(nxt.info["held"])),
-                cursor=c["cursor"].at[:, t].set(keep(nxt.info["cursor"])),
-                target_bits=c["target_bits"].at[:, t].set(keep(nxt.reward)),
-                mismatched_bits=c["mismatched_bits"].at[:, t].set(
-                    keep(nxt.metrics["mismatched_bits"])),
-                done_step=jnp.where(now, t + 1, c["done_step"]))
+            return dict(actions=keep(a), held=keep(nxt.info["held"]),
+                        cursor=keep(nxt.info["cursor"]), target_bits=keep(nxt.reward),
+                        mismatched_bits=keep(nxt.metrics["mismatched_bits"]))
 
-        out = jax.lax.while_loop(cond, body, init)
+        # a mouse step has no ``active``: windows after a game's end are computed, not kept
+        out, done_step = play_until_done(
+            state, key, buffers, lambda k, s: clean_action(act(params, k, s.obs)),
+            lambda s, a, live: jax.vmap(env.step)(s, a), record)
         solved = jnp.sum(out["target_bits"], axis=1) >= jnp.float32(env.done_threshold)
-        return dict(actions=out["actions"], held=out["held"], cursor=out["cursor"],
-                    target_bits=out["target_bits"], mismatched_bits=out["mismatched_bits"],
-                    done_step=out["done_step"], done_frame=out["done_step"] * WINDOW_FRAMES,
+        return dict(out, done_step=done_step, done_frame=done_step * WINDOW_FRAMES,
                     solved=solved)
 
     return run
