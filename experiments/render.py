@@ -184,28 +184,39 @@ def play_game(env, policy, condition: int, key, label: str = "", split: str = ""
     """Play one game of ``condition`` with ``policy`` (an agents.evaluation.Policy), stepping
     a jitted ``env.step`` in a Python loop until done (at most 24 actions). ``label`` (the
     policy) and ``split`` are only for the title."""
+    from physim.env import MAX_ACTIONS
+
+    state, obs, cursor, obj, actions, beliefs = _play(_programs(env, policy.act), policy.params,
+                                                      condition, key, MAX_ACTIONS)
+    return _game(env, split, condition, label, state, obs, cursor, obj,
+                 np.asarray(actions, np.int32), beliefs)
+
+
+def _play(programs, params, condition: int, key, max_steps: int):
+    """The Python loop of one game: ``programs`` = (reset, step) of :func:`_programs` or
+    :func:`_mouse_programs`, stepped until done or ``max_steps``. Returns (the last state,
+    and per segment, the passive window first: observations [T, 4, 4], cursor paths [T, 2]
+    (NaN in segment 0), controlled or held puck (0 none); per step: actions (numpy); per
+    segment: beliefs)."""
     import jax
     import jax.numpy as jnp
 
-    from physim.env import MAX_ACTIONS
-
-    reset, step = _programs(env, policy.act)
+    reset, step = programs
     state, bel = reset(jnp.int32(condition))
-    t = env.cfg_obs.n_frames
     obs = [np.asarray(state.info["observation"])]
-    cursor, obj, actions, beliefs = [np.full((t, 2), np.nan, np.float32)], [0], [], [bel]
-    for _ in range(MAX_ACTIONS):
+    cursor, obj, actions, beliefs = [np.full((obs[0].shape[0], 2), np.nan, np.float32)], [0], \
+        [], [bel]
+    for _ in range(max_steps):
         key, k = jax.random.split(key)
-        state, a, o, path, bel = step(policy.params, k, state)
+        state, a, o, path, bel = step(params, k, state)
         obs.append(np.asarray(state.info["observation"]))
         cursor.append(np.asarray(path))
         obj.append(int(o))
-        actions.append(int(a))
+        actions.append(np.asarray(a))
         beliefs.append(bel)
         if float(state.done) > 0:
             break
-    return _game(env, split, condition, label, state, obs, cursor, obj,
-                 np.asarray(actions, np.int32), beliefs)
+    return state, obs, cursor, obj, actions, beliefs
 
 
 def _game(env, split, condition, label, state, obs, cursor, obj, actions, beliefs,
@@ -258,33 +269,17 @@ def play_mouse_game(env, policy, condition: int, key, label: str = "",
     """Play one mouse game of ``condition`` (a :class:`physim.mouse.MouseEnv`) with ``policy``
     (an :class:`agents.mouse.evaluation.MousePolicy`), one jitted window at a time until
     done (at most 96 windows); segments are windows."""
-    import jax
-    import jax.numpy as jnp
-
     from physim.mouse import MAX_WINDOWS
 
-    reset, step = _mouse_programs(env, policy.act)
-    state, bel = reset(jnp.int32(condition))
-    t = np.asarray(state.info["observation"]).shape[0]
-    obs = [np.asarray(state.info["observation"])]
-    cursor, obj, actions, beliefs, labels = [np.full((t, 2), np.nan, np.float32)], [0], [], \
-        [bel], []
-    for _ in range(MAX_WINDOWS):
-        key, k = jax.random.split(key)
-        state, a, held, path, bel = step(policy.params, k, state)
-        a = np.asarray(a)
-        obs.append(np.asarray(state.info["observation"]))
-        cursor.append(np.asarray(path))
-        obj.append(int(held))
-        actions.append(a)
-        beliefs.append(bel)
-        labels.append(f"velocity ({a[0]:+.2f}, {a[1]:+.2f}), button {a[2]:+.2f}, "
-                      + (f"holding puck {int(held)}" if int(held) else "nothing held"))
-        if float(state.done) > 0:
-            break
+    state, obs, cursor, obj, actions, beliefs = _play(_mouse_programs(env, policy.act),
+                                                      policy.params, condition, key,
+                                                      MAX_WINDOWS)
+    labels = tuple(f"velocity ({a[0]:+.2f}, {a[1]:+.2f}), button {a[2]:+.2f}, "
+                   + (f"holding puck {held}" if held else "nothing held")
+                   for a, held in zip(actions, obj[1:]))
     return _game(env, split, condition, label, state, obs, cursor, obj,
                  np.asarray(actions, np.float32).reshape(-1, 3), beliefs, segment="window",
-                 labels=tuple(labels))
+                 labels=labels)
 
 
 # --- drawing (matplotlib, no JAX) ----------------------------------------------------------
