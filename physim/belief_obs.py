@@ -40,10 +40,16 @@ remaining entropy of one within 1 m).
 They count the spec's values only ({1, 2, 3} kg, {-3, 0, 3}): a custom space with other values
 gets zeros there. The marginals are scaled by their size so that a spread posterior does not
 look like all zeros; the clip keeps a concentrated one within range.
+
+Where each block lies: :func:`belief_layout` (for M and F, and a start along the axis, such as
+after an observation's frames) and :func:`layout_of_size` (for D_b alone) give a
+:class:`BeliefLayout` of named slices, so that readers of the features name the block they
+read instead of counting entries.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import jax.numpy as jnp
@@ -80,11 +86,67 @@ def factor_indicators(space: HypothesisSpace) -> tuple[np.ndarray, np.ndarray]:
     return mass.astype(np.float32), force.astype(np.float32)
 
 
+@dataclasses.dataclass(frozen=True)
+class BeliefLayout:
+    """Where each block of the belief features lies along their axis: one slice per block, in
+    the module docstring's order. The first three blocks come target first (the task's
+    property, then the mismatched one); from ``actions_taken`` on the blocks have the same
+    size on every space and task."""
+
+    marginals: slice         # M + F: the target's scaled marginal, then the mismatched one's
+    entropies: slice         # 2: the target's entropy, then the mismatched one's
+    factor_marginals: slice  # 30: the target's factor marginals, then the mismatched one's
+    actions_taken: slice     # 1
+    cursor: slice            # 2: (x, y)
+    pucks: slice             # 16: per puck (x, y, vx, vy)
+    cursor_offsets: slice    # 12: per puck (dx, dy, distance)
+    unknown_mass: slice      # 4: the entropy left of each puck's mass
+    unknown_force: slice     # 6: the entropy left of each pair's force (FORCE_PAIRS order)
+
+    @property
+    def unknown(self) -> slice:
+        """"What is still unknown": unknown_mass [4], then unknown_force [6]."""
+        return slice(self.unknown_mass.start, self.unknown_force.stop)
+
+    @property
+    def stop(self) -> int:
+        """Where the features end (D_b for a layout that starts at 0)."""
+        return self.unknown_force.stop
+
+
+def belief_layout(n_masses: int, n_forces: int, start: int = 0) -> BeliefLayout:
+    """The layout of the belief features of an M x F space, starting at ``start`` along the
+    axis (640 in a "frames+belief" observation of 40 frames). M = F = 0 is the layout of the
+    features without their two marginals (what :mod:`physim.mouse`'s observation holds).
+    ValueError unless M, F and ``start`` are ints >= 0."""
+    for name, v in (("n_masses", n_masses), ("n_forces", n_forces), ("start", start)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise ValueError(f"belief_layout: {name} must be an int >= 0, got {v!r}")
+    n_pairs = len(FORCE_PAIRS)
+    sizes = dict(marginals=n_masses + n_forces, entropies=2,
+                 factor_marginals=(N_PUCKS + n_pairs) * 3, actions_taken=1, cursor=2,
+                 pucks=N_PUCKS * 4, cursor_offsets=N_PUCKS * 3, unknown_mass=N_PUCKS,
+                 unknown_force=n_pairs)
+    slices, at = {}, int(start)
+    for field in dataclasses.fields(BeliefLayout):
+        slices[field.name] = slice(at, at + sizes[field.name])
+        at += sizes[field.name]
+    return BeliefLayout(**slices)
+
+
+def layout_of_size(size: int) -> BeliefLayout:
+    """The layout of belief features [..., size] (D_b) from their size alone: the blocks' places
+    depend on M + F only (``marginals`` is then both marginals as one block). ValueError if
+    ``size`` is smaller than the features without their marginals (73)."""
+    bare = belief_layout(0, 0).stop
+    if size < bare:
+        raise ValueError(f"belief features have at least {bare} entries, got {size}")
+    return belief_layout(0, int(size) - bare)
+
+
 def belief_size(n_masses: int, n_forces: int) -> int:
     """D_b, the number of belief features (137 for the reference 32 x 32 space)."""
-    n_pairs = len(FORCE_PAIRS)
-    return (n_masses + n_forces) + 2 + N_PUCKS * 3 + n_pairs * 3 + 1 + 2 + N_PUCKS * 7 + (
-        N_PUCKS + n_pairs)
+    return belief_layout(n_masses, n_forces).stop
 
 
 def target_entropy_bits(belief, n_masses: int, n_forces: int, target: str):
@@ -93,7 +155,8 @@ def target_entropy_bits(belief, n_masses: int, n_forces: int, target: str):
     if target not in ("mass", "force"):
         raise ValueError(f"unknown target {target!r}: expected 'mass' or 'force'")
     size = n_masses if target == "mass" else n_forces
-    return belief[..., n_masses + n_forces] * jnp.float32(math.log2(size))
+    at = belief_layout(n_masses, n_forces).entropies.start
+    return belief[..., at] * jnp.float32(math.log2(size))
 
 
 def belief_features(target, log_posterior, n_masses: int, n_forces: int, mass_ind,

@@ -80,7 +80,7 @@ import numpy as np
 from brax.envs.base import Env, State
 from flax import struct
 
-from physim import observer as O
+from physim import belief_obs, observer as O
 from physim.actions import (DEFAULT_FRAMES, N_ACTIONS, N_OBJECTS, action_offsets, clip_cursor,
                             progress)
 from physim.conditions import ConditionSet
@@ -98,6 +98,10 @@ ACTION_SIZE = 3
 MOUSE_FEATURES = 2 + N_OBJECTS + 3
 """The observation's last block: cursor [2], held puck one-hot [5], the velocity action that
 reaches the nearest puck in one window [2], whether a puck is under the cursor [1]."""
+BELIEF_LAYOUT = belief_obs.belief_layout(0, 0, start=WINDOW_FRAMES * N_PUCKS * 4)
+"""Where the belief blocks lie in the "frames+belief" observation, on every space: the
+summary without its two marginals (``marginals`` is empty), after the 160 frames entries;
+the mouse features follow at ``BELIEF_LAYOUT.stop`` (233)."""
 
 
 def _max_cursor_speed() -> float:

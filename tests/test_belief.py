@@ -81,6 +81,16 @@ def test_belief_part_equals_posterior_summary(task):
     np.testing.assert_allclose(b, want, atol=2e-5)
     # the marginals really moved away from the prior (the comparison is not vacuous)
     assert np.abs(p_mass - 1 / m).max() > 1e-3
+    # belief_obs's layout names those blocks
+    at = belief_obs.belief_layout(m, f)
+    assert at.stop == b.size and belief_obs.layout_of_size(b.size).stop == b.size
+    h_target = h_mass / math.log2(m) if task == "mass" else h_force / math.log2(f)
+    np.testing.assert_allclose(b[at.entropies][0], h_target, atol=2e-5)
+    np.testing.assert_allclose(b[at.actions_taken], [3 / MAX_ACTIONS], atol=2e-5)
+    np.testing.assert_allclose(b[at.cursor], cursor / [3.0, 2.0] - 1.0, atol=2e-5)
+    np.testing.assert_allclose(b[at.pucks].reshape(4, 4)[:, 2:], vel / 5.0, atol=2e-5)
+    np.testing.assert_allclose(b[at.unknown_mass], ent(f_mass) / np.log2(3), atol=2e-5)
+    np.testing.assert_allclose(b[at.unknown_force], ent(f_force) / np.log2(3), atol=2e-5)
 
 
 def test_action_scorer_width_is_a_setting():

@@ -2,7 +2,8 @@
 rollout, for every action at once.
 
 :func:`read_state` reads the cursor, the pucks' state and the entropy left per puck and pair
-back from the belief observation's last entries (:func:`physim.belief_obs.belief_features`).
+back from their blocks of the belief features (:func:`physim.belief_obs.belief_features`;
+their places: :func:`physim.belief_obs.layout_of_size`).
 :func:`rollout` then follows each action at 8 points (frames T/8, 2T/8, .., T): the grabbed
 puck on the cursor path with the path's velocity, every other puck coasting on its velocity
 (clipped to the arena). At each point it gives what the observer's likelihood (docs/spec.md,
@@ -22,11 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from physim.actions import N_ACTIONS, N_OBJECTS, action_offsets, clip_cursor
-from physim.hypotheses import FORCE_PAIRS, N_PUCKS
-
-TAIL = 1 + 2 + N_PUCKS * 4 + N_PUCKS * 3 + N_PUCKS + len(FORCE_PAIRS)
-"""The belief observation's last entries this reads: actions taken, cursor, the pucks' state,
-the cursor's offset from each puck, the entropy left per puck and pair (physim.belief_obs)."""
+from physim.belief_obs import layout_of_size
+from physim.hypotheses import N_PUCKS
 
 
 _SCALE = np.array([3.0, 2.0], np.float32)
@@ -44,18 +42,18 @@ _SENSE_POINTS = 8
 
 
 def read_state(belief):
-    """The belief observation's last :data:`TAIL` entries, back in the world's units:
-    belief [..., D_b] -> cursor [..., 2] (m), the pucks' positions and velocities
-    [..., 4, 2] (m, m/s), the entropy left per puck's mass [..., 4] and per pair's force
-    [..., 6] (FORCE_PAIRS order; bits / log2(3))."""
-    tail = belief[..., -TAIL:]
+    """The cursor, the pucks and what is unknown of them, back in the world's units, from
+    the belief features: belief [..., D_b] -> cursor [..., 2] (m), the pucks' positions and
+    velocities [..., 4, 2] (m, m/s), the entropy left per puck's mass [..., 4] and per pair's
+    force [..., 6] (FORCE_PAIRS order; bits / log2(3)). ValueError if D_b is too small to be
+    belief features (:func:`physim.belief_obs.layout_of_size`)."""
+    at = layout_of_size(belief.shape[-1])
     scale = jnp.asarray(_SCALE)
-    cursor = (tail[..., 1:3] + 1.0) * scale
-    world = tail[..., 3:3 + N_PUCKS * 4].reshape(belief.shape[:-1] + (N_PUCKS, 4))
+    cursor = (belief[..., at.cursor] + 1.0) * scale
+    world = belief[..., at.pucks].reshape(belief.shape[:-1] + (N_PUCKS, 4))
     pos = (world[..., :2] + 1.0) * scale
     vel = world[..., 2:] * 5.0
-    unknown = tail[..., 3 + N_PUCKS * 7:]
-    return cursor, pos, vel, unknown[..., :N_PUCKS], unknown[..., N_PUCKS:]
+    return cursor, pos, vel, belief[..., at.unknown_mass], belief[..., at.unknown_force]
 
 
 def _sense_offsets(n_frames: int):

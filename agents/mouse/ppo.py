@@ -42,8 +42,7 @@ from brax.training.agents.ppo import networks as ppo_networks
 from agents.mouse import scripted as mouse_scripted, ppo_compat
 from agents.config_json import config_from_json
 from physim.conditions import SPLITS, named_split, parse_hypotheses
-from physim.mouse import MAX_WINDOWS, MOUSE_FEATURES, WINDOW_FRAMES, MouseEnv
-from physim.physics.state import N_PUCKS
+from physim.mouse import BELIEF_LAYOUT, MAX_WINDOWS, MOUSE_FEATURES, MouseEnv
 from physim.observer import TARGETS
 
 ppo_compat.ensure()  # brax's PPO calls jax.device_put_replicated (gone in jax 0.10)
@@ -78,10 +77,12 @@ def physical_inputs() -> np.ndarray:
     frames [160], the cursor [2], the pucks [16], the cursor's offsets [12] and the mouse
     features [10]; not the target and mismatched entropies [2], the factor marginals [30],
     the actions taken [1] or the entropy left per puck and pair [10] (physim.belief_obs's
-    blocks, in its order)."""
-    frames, mouse = WINDOW_FRAMES * N_PUCKS * 4, MOUSE_FEATURES
-    belief = [False] * (2 + 30 + 1) + [True] * (2 + 16 + 12) + [False] * 10
-    return np.asarray([True] * frames + belief + [True] * mouse)
+    blocks, in its order; their places: physim.mouse.BELIEF_LAYOUT)."""
+    at = BELIEF_LAYOUT
+    keep = np.ones(at.stop + MOUSE_FEATURES, bool)
+    for block in (at.entropies, at.factor_marginals, at.actions_taken, at.unknown):
+        keep[block] = False
+    return keep
 
 
 def _check_residual(residual: str, residual_inputs: str = "all", observation=None,

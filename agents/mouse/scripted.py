@@ -38,7 +38,7 @@ import jax.numpy as jnp
 from agents.mouse.evaluation import MousePolicy
 from physim.actions import N_OBJECTS
 from physim.hypotheses import FORCE_PAIRS
-from physim.mouse import MAX_CURSOR_SPEED, MOUSE_FEATURES, WINDOW_FRAMES
+from physim.mouse import BELIEF_LAYOUT, MAX_CURSOR_SPEED, MOUSE_FEATURES, WINDOW_FRAMES
 from physim.observer import TARGETS
 
 # the window's frames [10, 4 pucks, (m, phi, x, y)] open the observation
@@ -46,10 +46,9 @@ _FRAMES = WINDOW_FRAMES * 4 * 4
 # the mouse features (MOUSE_FEATURES) close it: cursor [2] | held one-hot [5] | reach [2] |
 # under [1]
 _CURSOR_SCALE = (3.0, 2.0)          # cursor feature = cursor / scale - 1
-# "frames+belief": the belief summary's last 10 entries, just before the mouse features, are
-# the entropy left per puck (mass, 4) and per pair (force, 6; physim.hypotheses.FORCE_PAIRS)
-_UNKNOWN = 10
-_OBS_WITH_BELIEF = 243              # physim.mouse.MouseEnv(observation="frames+belief")
+# "frames+belief": the belief summary's blocks at BELIEF_LAYOUT, among them the entropy left
+# per puck (mass, 4: unknown_mass) and per pair (force, 6: unknown_force, FORCE_PAIRS order)
+_OBS_WITH_BELIEF = BELIEF_LAYOUT.stop + MOUSE_FEATURES  # 243: MouseEnv("frames+belief")
 AIMS = ("far", "uncertain")
 # entropies (bits / log2 3) within this of the largest count as tied; the nearest one wins
 _TIE = 0.05
@@ -130,14 +129,14 @@ def _scripted_act(near: float, past: float, aim: str, task: str):
             grab_k = jnp.argmin(gap_len, axis=-1)
             partner = jnp.argmax(dist, axis=-1)
         else:
-            unknown = obs[..., d - MOUSE_FEATURES - _UNKNOWN:d - MOUSE_FEATURES]
             if task == "mass":
-                h = unknown[..., :4]                                      # [..., 4]
+                h = obs[..., BELIEF_LAYOUT.unknown_mass]                  # [..., 4]
                 grab_k = _pick(h, gap_len)
                 partner = _pick(jnp.where(mine, -jnp.inf, h), -dist)
             else:
                 # h_pair[..., i, j]: entropy left of the force between i and j (0 on i = j)
-                h_pair = jnp.einsum("...p,ijp->...ij", unknown[..., 4:], _pair_matrix())
+                h_pair = jnp.einsum("...p,ijp->...ij", obs[..., BELIEF_LAYOUT.unknown_force],
+                                    _pair_matrix())
                 grab_k = _pick(jnp.max(h_pair, axis=-1), gap_len)
                 partner = _pick(jnp.where(mine, -jnp.inf, _select(k, h_pair)), -dist)
         onto = _select(grab_k, gap)
