@@ -41,20 +41,25 @@ class Policy(NamedTuple):
     act: Callable
     params: Any = None
 
+
 @functools.lru_cache(maxsize=None)
 def _greedy_act(apply_fn):
     return lambda params, key, state: greedy(apply_fn(params, state.obs))
+
 
 def greedy_policy(apply_fn, params) -> Policy:
     """argmax_a Q(obs, a) of a network (``apply_fn``, e.g. ``module.apply``) at ``params``."""
     return Policy(_greedy_act(apply_fn), params)
 
+
 def _random_act(params, key, state):
     return random_actions(key, state.obs.shape[:-1])
+
 
 def random_policy() -> Policy:
     """Uniform over the 645 actions."""
     return Policy(_random_act)
+
 
 def play(env, policy: Policy, key: jax.Array, conditions) -> dict:
     """Play one game per condition index in ``conditions`` (int [N]) with ``policy``.
@@ -72,6 +77,7 @@ def play(env, policy: Policy, key: jax.Array, conditions) -> dict:
                                     env.target_index)
     return {k: np.asarray(v) for k, v in out.items()}
 
+
 def check_conditions(env, conditions) -> np.ndarray:
     """``conditions`` as a numpy int array [N] of ``env``'s condition indices (ValueError if
     it is not 1-D integers in 0..n_conditions - 1), checked before anything is jitted."""
@@ -81,6 +87,7 @@ def check_conditions(env, conditions) -> np.ndarray:
     if conditions.size and (conditions.min() < 0 or conditions.max() >= env.n_conditions):
         raise ValueError(f"conditions must lie in 0..{env.n_conditions - 1}")
     return conditions
+
 
 @functools.lru_cache(maxsize=32)
 def _play_fn(env, act):
@@ -159,9 +166,11 @@ def nearest_distance(pos, obj):
     row = jnp.take_along_axis(d, jnp.clip(obj - 1, 0, N_PUCKS - 1)[:, None, None], axis=1)
     return jnp.where(obj > 0, jnp.min(row[:, 0], axis=-1), jnp.nan).astype(jnp.float32)
 
+
 def _floats(xs) -> list:
     """JSON-ready floats; NaN becomes None (JSON has no NaN)."""
     return [None if np.isnan(x) else float(x) for x in xs]
+
 
 def game_records(games: dict, conditions) -> list[dict]:
     """One JSON-ready dict per game: condition, actions, target_bits, mismatched_bits,
