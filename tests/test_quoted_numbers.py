@@ -124,6 +124,9 @@ QUOTES = [
     ("README.md", SIDE.format(task="force", policy="belief_search") + "ratio_to_eig", ratio),
     ("README.md", _decision("mass", "ratio"), times),
     ("README.md", _decision("force", "ratio"), times),
+    ("README.md", _decision("mass", "search_ratio"), times),
+    ("README.md", _decision("force", "search_ratio"), times),
+    ("README.md", SIDE.format(task="mass", policy="mlp") + "vs_random/p", p_value),
 ]
 for _task in ("mass", "force"):
     for _policy in ("random", "mlp", "mlp_target", "rqn", "belief", "belief_search", "eig"):
