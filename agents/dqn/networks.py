@@ -135,12 +135,15 @@ class BeliefQNetwork(nn.Module):
         n_frames = self.frames_size // 16
         scorers = [FactorScorer(self.action_hidden, gate=True, name=f"{n}_scorer")
                    for n in ("puck", "pair")]
+        # V broadcast over the actions first, then the factor terms added: the order of the
+        # float additions that the reproduction of record ran
+        q = value + jnp.zeros(x.shape[:-1] + (self.n_actions,), x.dtype)         # [..., A]
         if action is not None:
             q_a = sum(score(x, f)[..., 0] for f, score in
                       zip(factor_features(belief, n_frames, action), scorers))
-            return value[..., 0] + q_a
-        return value + sum(score(x, f) for f, score in
-                           zip(factor_features(belief, n_frames), scorers))
+            return jnp.take_along_axis(q, jnp.asarray(action)[..., None], -1)[..., 0] + q_a
+        return q + sum(score(x, f) for f, score in
+                       zip(factor_features(belief, n_frames), scorers))
 
 
 class FactorScorer(nn.Module):
