@@ -23,13 +23,9 @@ def test_the_folder_follows_the_environment(tmp_path):
 
 
 CHILD = r"""
-import json, time
-t = time.perf_counter()
+import json
 import jax, jax.numpy as jnp, physim
-cfg = physim.WorldConfig()
-s = physim.PuckState(pos=jnp.array([[1., 1.], [2., 1.], [3., 2.], [4., 3.]]), vel=jnp.zeros((4, 2)))
-f = jax.jit(lambda s: physim.step(cfg, s, jnp.ones(4), jnp.zeros((4, 4)), 1, jnp.array([2., 2.])))
-x = f(s).pos.block_until_ready()
+x = jax.jit(lambda v: jnp.cumsum(jnp.sin(v) * 3.0))(jnp.arange(7.0)).block_until_ready()
 print(json.dumps(dict(dir=jax.config.jax_compilation_cache_dir, x=x.tolist())))
 """
 
@@ -48,7 +44,7 @@ def test_a_second_process_loads_what_the_first_compiled(tmp_path):
     folder = tmp_path / "physim" / "jax"
     assert first["dir"] == str(folder)
     kept = sorted(p.name for p in folder.iterdir())
-    assert kept  # the step program (a small one) is kept
+    assert kept  # a program that compiles in milliseconds is kept too
     second = _child(env)
     assert second["x"] == first["x"]
     assert sorted(p.name for p in folder.iterdir()) == kept  # loaded, nothing new compiled
