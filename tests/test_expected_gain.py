@@ -35,7 +35,7 @@ def env():
 def scored(env):
     """After one action (a non-uniform belief): the observer's simulations of ACTIONS with
     their features, and the exact gains: gain[a, t], the reward ``env.step`` pays for action
-    a had hypothesis t been the truth (what the planner computes, agents/planner.py), and
+    a had hypothesis t been the truth (what the planner computes, agents/planning/planner.py), and
     G[a] = sum_t p(t) gain[a, t]. Run eagerly: each physics program compiles once."""
     state = env.step(env.reset_to(1), 7)
     ep = state.pipeline_state

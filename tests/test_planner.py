@@ -1,4 +1,4 @@
-"""The greedy expected-information-gain planner (agents/planner.py), at tiny settings.
+"""The greedy expected-information-gain planner (agents/planning/planner.py), at tiny settings.
 
 A 4 x 4 hypothesis space and 10-frame actions (with resync every 10 frames: one window),
 so that scoring all 645 actions under all 16 truths is one small physics call.

@@ -1,6 +1,6 @@
-"""Proposal and search (agents/search.py), on a 4 x 4 space with 10-frame actions.
+"""Proposal and search (agents/planning/search.py), on a 4 x 4 space with 10-frame actions.
 
-The scorer is checked against the EIG planner's (agents/planner.py), which the planner's
+The scorer is checked against the EIG planner's (agents/planning/planner.py), which the planner's
 tests check against the observer's own rewards: over the M most probable hypotheses the
 search's gain is the planner's on a belief that holds only those M.
 """

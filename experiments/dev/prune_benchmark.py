@@ -8,7 +8,7 @@ Modes (``--what``), each printing one JSON line:
   (compile), ``--rounds`` chunks of each are timed alternately. Reports the medians and
   their ratio (pruned / full).
 * ``games``: play the split's games (``--split``, default test: 20 games) with ``--policy``
-  (``random``, ``eig``: the planner of agents/planner.py, or ``run`` with ``--run DIR``: a
+  (``random``, ``eig``: the planner of agents/planning/planner.py, or ``run`` with ``--run DIR``: a
   trained network) under both settings. Reports the wall time of each (compile excluded:
   each is played once to compile, then timed; ``--repeat`` times alternately) and the
   exactness numbers: games whose actions differ, the largest difference of a per-action
