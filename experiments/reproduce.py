@@ -465,6 +465,8 @@ def main(argv=None):
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     cache = compile_cache_dir(args.out, not args.no_compile_cache)
+    if args.no_compile_cache:  # the workers' own import of physim turns on no cache either
+        os.environ["PHYSIM_COMPILE_CACHE"] = "off"
     jobs = run_jobs(args.out, scale, args.jobs, progress=not args.no_progress,
                     compile_cache=cache)
     wall = time.perf_counter() - t0
