@@ -135,6 +135,8 @@ def main(argv=None):
                     help="also measure physim on this many forced host devices (0: skip)")
     ap.add_argument("--physim-only", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    # compile times and first-call rates are measured: no program comes from the cache
+    jax.config.update("jax_enable_compilation_cache", False)
     if any(e < 1 for e in args.episodes) or args.repeats < 1 or args.box2d_rollouts < 1:
         ap.error("--episodes, --repeats and --box2d-rollouts must be positive")
     cfg = physim.WorldConfig()

@@ -56,6 +56,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error("--repeats must be >= 1")
+    # compile times are measured: no program comes from the persistent cache
+    jax.config.update("jax_enable_compilation_cache", False)
     out = {}
     env = PhysimEnv("mass", split="test")
     state = env.reset_to(0)
