@@ -149,16 +149,6 @@ def belief_size(n_masses: int, n_forces: int) -> int:
     return belief_layout(n_masses, n_forces).stop
 
 
-def target_entropy_bits(belief, n_masses: int, n_forces: int, target: str):
-    """The target's entropy left, in bits, read back from belief features float32
-    [..., D_b] (the "target entropy" entry, times log2 of the target's size) -> [...]."""
-    if target not in ("mass", "force"):
-        raise ValueError(f"unknown target {target!r}: expected 'mass' or 'force'")
-    size = n_masses if target == "mass" else n_forces
-    at = belief_layout(n_masses, n_forces).entropies.start
-    return belief[..., at] * jnp.float32(math.log2(size))
-
-
 def belief_features(target, log_posterior, n_masses: int, n_forces: int, mass_ind,
                     force_ind, n_actions, cursor, pos, vel):
     """The belief summary (module docstring) of one or many episodes.
