@@ -189,8 +189,6 @@ def make_config(preset: str = "paper", **overrides) -> TrainConfig:
     """The preset's TrainConfig with ``overrides`` (any field) applied on top."""
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}: expected one of {PRESETS}")
-    if preset == "belief":
-        overrides.setdefault("model", "belief")
     return TrainConfig(preset=preset, **overrides)
 
 
