@@ -70,7 +70,7 @@ class Box2DWorld:
             dist = float(np.hypot(*d))
             if dist <= 1.1920929e-07:
                 continue
-            mag = s * self.masses[i] * self.masses[j] / max(dist * dist, dmin2)
+            mag = cfg.force_scale * s * self.masses[i] * self.masses[j] / max(dist * dist, dmin2)
             f = mag * d / dist  # on j, towards i
             self.pucks[j].ApplyForceToCenter((float(f[0]), float(f[1])), True)
             self.pucks[i].ApplyForceToCenter((float(-f[0]), float(-f[1])), True)
@@ -88,11 +88,17 @@ class Box2DWorld:
 
 
 def box2d_rollout(cfg: WorldConfig, pos, vel, masses, forces, obj, cursor_path):
-    """A fresh pybox2d world stepped along cursor_path [T, 2]: (pos, vel) each [T, 4, 2]."""
+    """A fresh pybox2d world stepped along cursor_path [T, 2]: (pos, vel) each [T, 4, 2].
+
+    obj: the controlled puck (0 none, k = puck k), one int for all T frames or int [T], one
+    per frame.
+    """
     world = Box2DWorld(cfg, pos, vel, masses, forces)
+    path = np.asarray(cursor_path)
+    objs = np.broadcast_to(np.asarray(obj, np.int64), path.shape[:1])
     ps, vs = [], []
-    for c in np.asarray(cursor_path):
-        world.step(int(obj), c)
+    for o, c in zip(objs, path):
+        world.step(int(o), c)
         ps.append(world.positions())
         vs.append(world.velocities())
     return np.stack(ps), np.stack(vs)

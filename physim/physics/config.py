@@ -25,6 +25,11 @@ class WorldConfig:
     restitution: float = 0.98
     friction: float = 0.05
     control_strength: float = 0.2  # impulse J = strength / (pi r^2) * (cursor - p)
+    # The pairwise law's constant: the force on j is force_scale * s_ij * m_i m_j / d^2.
+    # 1 is the spec's law. Worlds whose masses are Box2D densities (mass = density * pi r^2,
+    # as in Bramley et al. 2018) are this law with masses = densities and force_scale = pi r^2
+    # (physim.bramley.WORLD).
+    force_scale: float = 1.0
     # Box2D 2.3 settings (b2Settings.h) that the solver needs.
     polygon_radius: float = 0.01  # skin of polygon shapes (the walls): 2 * linear_slop
     linear_slop: float = 0.005
@@ -65,5 +70,7 @@ class WorldConfig:
             raise ValueError("WorldConfig: solver iteration counts must be >= 1")
         if self.block_size < 1:
             raise ValueError("WorldConfig: block_size must be >= 1")
+        if not (math.isfinite(self.force_scale) and self.force_scale > 0):
+            raise ValueError(f"WorldConfig: force_scale must be positive and finite, got {self.force_scale}")
         if self.max_toi_events < 0:
             raise ValueError("WorldConfig: max_toi_events must be >= 0")

@@ -19,9 +19,14 @@ def pair_forces(cfg: WorldConfig, px, py, masses, forces):
 
     px, py: tuples of 4 [B]; masses: tuple of 4 [B]; forces: dict (i, j) -> [B] strength s_ij.
     Returns (fx, fy), tuples of 4 [B]. For a pair with strength s the force on j is
-    s * m_i * m_j / max(d, 2 r)^2 along the unit vector from j to i (positive s attracts).
+    s * m_i * m_j / max(d, 2 r)^2 along the unit vector from j to i (positive s attracts),
+    times ``cfg.force_scale`` where that is not 1 (at 1 no multiply is traced, so the spec's
+    world runs exactly the law above).
     """
     dmin2 = jnp.float32(cfg.force_min_distance**2)
+    if cfg.force_scale != 1.0:
+        scale_s = jnp.float32(cfg.force_scale)
+        forces = {p: scale_s * s for p, s in forces.items()}
     fx = [jnp.zeros_like(px[0]) for _ in range(N_PUCKS)]
     fy = [jnp.zeros_like(px[0]) for _ in range(N_PUCKS)]
     for i, j in PAIRS:

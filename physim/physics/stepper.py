@@ -202,21 +202,24 @@ def _rollout_block(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor_p
     """One block of worlds, all T frames: (final Soa, (pos, vel) [T, B, 4, 2])."""
     prm = to_params(masses, forces)
     path = jnp.swapaxes(cursor_path, 0, 1)  # [T, B, 2]
+    per_frame = obj.ndim == 2  # obj [B, T]: the controlled puck of each frame
 
     def body(x, c):
-        x = frame(cfg, x, prm, obj, c[:, 0], c[:, 1])
+        c, o = c if per_frame else (c, obj)
+        x = frame(cfg, x, prm, o, c[:, 0], c[:, 1])
         # each frame written in the result's own layout [B, 4, 2]: a transpose of the
         # whole [T, ...] trajectory afterwards cost a tenth of the rollout
         inter = lambda u, v: jnp.stack([jnp.stack(u, -1), jnp.stack(v, -1)], -1)  # noqa: E731
         return x, (inter(x.px, x.py), inter(x.vx, x.vy))
 
-    x, (pos, vel) = jax.lax.scan(body, to_soa(s), path)
+    xs = (path, jnp.swapaxes(obj, 0, 1)) if per_frame else path
+    x, (pos, vel) = jax.lax.scan(body, to_soa(s), xs)
     return x, (pos, vel)
 
 
 def rollout_flat(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor_path):
-    """Traceable rollout on flat inputs: s [B, 4, 2], masses [B, 4], forces [B, 4, 4], obj [B],
-    cursor_path [B, T, 2]. Returns (final PuckState [B, ...], trajectory [T, B, 4, 2] x 2).
+    """Traceable rollout on flat inputs: s [B, 4, 2], masses [B, 4], forces [B, 4, 4], obj [B]
+    (or int [B, T]: a controlled puck per frame, as in recorded games), cursor_path [B, T, 2]. Returns (final PuckState [B, ...], trajectory [T, B, 4, 2] x 2).
 
     The B worlds run in blocks of at most ``cfg.block_size`` (lax.map), as few blocks as
     that allows and all of one size (the last one padded by less than one world per block).
