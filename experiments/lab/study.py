@@ -3,16 +3,20 @@
 A study is a small JSON file (docs/lab.md, "Study files"). Its keys:
 
   name              the study's name (stored with every trial)
-  world             "paper" (physim's units: masses 1-3 kg, pair strengths +-3) or
-                    "bramley2018" (Bramley et al. 2018: masses 1 or 2 as densities, pair strengths
-                    lf * pi * 0.25^2, so +-0.589 for lf = +-3; /work's human README, "Units")
+  world             "paper" (``WorldConfig()``: masses 1-3 kg, pair strengths +-3) or
+                    "bramley2018" (``physim.bramley.WORLD``: Bramley et al. 2018's units, masses
+                    1 or 2 as densities, strengths lf = +-3 scaled by force_scale = pi r^2)
   question          "each" (every puck's mass, or every pair's force) or "ab" (pucks A and B
                     only: "Is A or B heavier?" / "What is the relationship between A and B?")
   conditions        {"split": "test" | "train", "indices": [...] (optional)}: physim's reference
-                    conditions; or {"csv": PATH, "yoke": bool}: a table with columns
-                    participant, world_id, question, m1..m4, lf1..lf6 and the four pucks' start
-                    x, y, vx, vy (PATH relative to the repository unless absolute); with
-                    yoke, each participant plays one source participant's rows
+                    conditions; or {"csv": PATH, "yoke": bool, "participants": [...]}: a table
+                    with columns participant, world_id, m1..m4, lf1..lf6 and the four pucks'
+                    start x1, y1, vx1, vy1, ..., vy4 (PATH relative to the repository unless
+                    absolute; physim/data/bramley2018_conditions.csv is one); an optional
+                    question column (mass | force) keeps a row to that task's blocks and an
+                    optional practice column (0/1) to practice or test trials; participants
+                    keeps those source participants' rows; with yoke, each participant plays
+                    the rows of one source participant, drawn from their seed
   practice_conditions  the same form, for practice trials (default: the "train" split for
                     physim's conditions, the pool's own rows for a table)
   blocks            [{"task": "mass" | "force", "practice": P, "trials": N}, ...]
@@ -32,13 +36,14 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import json
-import math
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
 
+from physim import bramley
 from physim.conditions import get_split
 from physim.physics.config import WorldConfig
 
@@ -48,7 +53,7 @@ WORLDS = ("paper", "bramley2018")
 QUESTIONS = ("each", "ab")
 TASKS = ("mass", "force")
 AB_CHOICES = {"mass": ["A", "same", "B"], "force": ["attract", "none", "repel"]}
-BRAMLEY_FORCE_UNIT = math.pi * 0.25**2  # their G on body masses = physim's s on densities
+PRESETS = {"paper": WorldConfig(), "bramley2018": bramley.WORLD}
 _KEYS = {"name", "title", "world", "question", "conditions", "practice_conditions", "blocks",
          "shuffle_blocks", "passive_frames", "trial_frames", "completion_url", "instructions",
          "consent", "debrief"}
@@ -76,6 +81,10 @@ class Study:
     debrief: str = ""
 
     @property
+    def world_config(self) -> WorldConfig:
+        return PRESETS[self.world]
+
+    @property
     def n_trials(self) -> int:
         return sum(b["practice"] + b["trials"] for b in self.blocks)
 
@@ -90,7 +99,7 @@ class Study:
                     n_trials=self.n_trials, passive_frames=self.passive_frames,
                     trial_frames=self.trial_frames, completion_url=self.completion_url,
                     instructions=list(self.instructions), consent=self.consent,
-                    debrief=self.debrief, world_config=dataclasses.asdict(WorldConfig()))
+                    debrief=self.debrief, world_config=dataclasses.asdict(self.world_config))
 
 
 def _int(d: dict, key: str, default: int, low: int) -> int:
@@ -153,13 +162,15 @@ def parse_study(d: dict) -> Study:
                   debrief=d.get("debrief", ""))
     if study.n_frames > 20000:
         raise StudyError("study: passive_frames + trial_frames must stay below 20,000")
-    # every block must be playable: enough conditions of its task
-    for b in study.blocks:
-        for practice_flag, n in ((True, b["practice"]), (False, b["trials"])):
-            if n and len(_pool(study, b["task"], practice_flag, None)) < n:
-                raise StudyError(f"study: a {b['task']} block asks for {n} "
-                                 f"{'practice' if practice_flag else 'test'} trials, but its "
-                                 f"conditions hold fewer")
+    # every block must be playable: enough conditions of its task (for every yoked source)
+    for source in _sources(study) or [None]:
+        for b in study.blocks:
+            for practice_flag, n in ((True, b["practice"]), (False, b["trials"])):
+                if n and len(_pool(study, b["task"], practice_flag, source)) < n:
+                    raise StudyError(
+                        f"study: a {b['task']} block asks for {n} "
+                        f"{'practice' if practice_flag else 'test'} trials, but the conditions"
+                        f"{'' if source is None else ' of ' + source} hold fewer")
     return study
 
 
@@ -177,6 +188,13 @@ def _check_source(src, key: str) -> None:
         if idx and max(idx) >= n:
             raise StudyError(f"study: {key}.indices must lie in 0..{n - 1}")
     else:
+        extra = sorted(set(src) - {"csv", "yoke", "participants"})
+        if extra:
+            raise StudyError(f"study: {key} has unknown keys {extra}")
+        who = src.get("participants")
+        if who is not None and (not isinstance(who, list) or not who
+                                or not all(isinstance(p, str) for p in who)):
+            raise StudyError(f"study: {key}.participants must be a non-empty list of names")
         path = csv_path(src["csv"])
         if not path.exists():
             raise StudyError(f"study: {key}.csv: no such file: {path}")
@@ -205,15 +223,34 @@ _START_NAMES = [("x{k}", "y{k}", "vx{k}", "vy{k}"), ("o{k}_x", "o{k}_y", "o{k}_v
                 ("x_{k}", "y_{k}", "vx_{k}", "vy_{k}")]
 
 
+def _sources(study: Study) -> list[str]:
+    """The source participants a yoked study draws from (empty unless yoked)."""
+    src = study.conditions
+    if "csv" not in src or not src.get("yoke"):
+        return []
+    keep = src.get("participants")
+    return sorted({r["participant"] for r in read_table(csv_path(src["csv"]))
+                   if not keep or r["participant"] in keep})
+
+
 def read_table(path: Path) -> list[dict]:
-    """Rows of a conditions table: participant, world_id, question, masses [4], lf [6],
-    pos [4, 2], vel [4, 2], practice (bool; False where the table has no such column)."""
+    """Rows of a conditions table (module docstring), cached per file version."""
+    path = Path(path)
+    st = path.stat()
+    return _read_table(path, st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=8)
+def _read_table(path: Path, mtime: int, size: int) -> list[dict]:
+    """Rows: participant, world_id, question (None where the table has none), masses [4],
+    lf [6], pos [4, 2], vel [4, 2], practice (bool; False where the table has no such column).
+    Callers must not change them (cached)."""
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
     if not rows:
         raise StudyError(f"study: {path} holds no rows")
     cols = set(rows[0])
-    need = {"participant", "question", "m1", "m2", "m3", "m4"} | {f"lf{i}" for i in range(1, 7)}
+    need = {"participant", "m1", "m2", "m3", "m4"} | {f"lf{i}" for i in range(1, 7)}
     missing = sorted(need - cols)
     names = next((n for n in _START_NAMES if all(c.format(k=1) in cols for c in n)), None)
     if missing or names is None:
@@ -223,7 +260,7 @@ def read_table(path: Path) -> list[dict]:
         try:
             out.append(dict(
                 participant=r["participant"], world_id=r.get("world_id", ""),
-                question=r["question"], masses=[float(r[f"m{k}"]) for k in range(1, 5)],
+                question=r.get("question") or None, masses=[float(r[f"m{k}"]) for k in range(1, 5)],
                 lf=[float(r[f"lf{k}"]) for k in range(1, 7)],
                 pos=[[float(r[names[0].format(k=k)]), float(r[names[1].format(k=k)])]
                      for k in range(1, 5)],
@@ -232,7 +269,7 @@ def read_table(path: Path) -> list[dict]:
                 practice=str(r.get("practice", "0")).strip() in ("1", "True", "true")))
         except ValueError as e:
             raise StudyError(f"study: {path} row {i + 2}: {e}") from None
-        if out[-1]["question"] not in TASKS:
+        if out[-1]["question"] not in TASKS + (None,):
             raise StudyError(f"study: {path} row {i + 2}: question must be mass or force")
     return out
 
@@ -240,7 +277,9 @@ def read_table(path: Path) -> list[dict]:
 def _pool(study: Study, task: str, practice: bool, source: Optional[str]) -> list[dict]:
     """Candidate trials (without the plan's order) for one block's practice or test part."""
     src = study.conditions
-    if practice:
+    if practice and study.practice_conditions is not None:
+        src = study.practice_conditions
+    elif practice:
         src = study.practice_conditions or ({"split": "train"} if "split" in src else src)
     if "split" in src:
         conds = get_split(src["split"])
@@ -251,23 +290,18 @@ def _pool(study: Study, task: str, practice: bool, source: Optional[str]) -> lis
     rows = read_table(csv_path(src["csv"]))
     out = []
     for i, r in enumerate(rows):
-        if r["question"] != task or (source is not None and r["participant"] != source):
+        if r["question"] not in (None, task):
+            continue
+        if source is not None and r["participant"] != source:
+            continue
+        if src.get("participants") and r["participant"] not in src["participants"]:
             continue
         if any(x["practice"] for x in rows) and r["practice"] != practice:
             continue  # a table that marks practice rows keeps them apart
         out.append(dict(condition=i, pos=r["pos"], vel=r["vel"], masses=r["masses"],
-                        forces=_lf_matrix(r["lf"], study.world), world_id=r["world_id"],
+                        forces=bramley.force_matrix(r["lf"]).tolist(), world_id=r["world_id"],
                         source=f"{r['participant']}:{i}"))
     return out
-
-
-def _lf_matrix(lf, world: str) -> list:
-    """lf1..lf6 (pairs in physim's PAIRS order) -> the symmetric strength matrix."""
-    scale = BRAMLEY_FORCE_UNIT if world == "bramley2018" else 1.0
-    f = np.zeros((4, 4))
-    iu = np.triu_indices(4, 1)
-    f[iu] = np.asarray(lf) * scale
-    return (f + f.T).tolist()
 
 
 def plan(study: Study, seed: int) -> list[dict]:
@@ -279,7 +313,7 @@ def plan(study: Study, seed: int) -> list[dict]:
     source = None
     src = study.conditions
     if "csv" in src and src.get("yoke"):
-        people = sorted({r["participant"] for r in read_table(csv_path(src["csv"]))})
+        people = _sources(study)
         source = people[int(rng.integers(len(people)))]
     trials = []
     for b in order:

@@ -8,7 +8,8 @@
  * early exit; the time-of-impact pass against the walls (at most max_toi_events per puck).
  * Arithmetic is float64 (physim runs float32).
  *
- * cfg: the fields of physim.WorldConfig by their Python names (the server sends them).
+ * cfg: the fields of physim.WorldConfig by their Python names (the server sends them); a pair's
+ * strength s acts as force_scale * s (physim.bramley.WORLD's pi r^2 for Bramley et al.'s units).
  * A state is {pos: [[x, y] x 4], vel: [[vx, vy] x 4], pairImp: [[n, t] x 6], wallImp: [[[n, t] x 4] x 4]}.
  * Works as a classic script (window.PhysimPhysics) and as a CommonJS module (node, for tests).
  */
@@ -178,8 +179,9 @@
     }
     const f = px.map(() => [0, 0]);
     const dmin2 = (2 * r) * (2 * r);
+    const fscale = cfg.force_scale === undefined ? 1 : cfg.force_scale;
     for (const [i, j] of PAIRS) {
-      const str = forces[i][j];
+      const str = fscale * forces[i][j];
       if (str === 0) continue;
       const dx = px[i][0] - px[j][0], dy = px[i][1] - px[j][1];
       const d2 = dx * dx + dy * dy, d = Math.sqrt(d2);
