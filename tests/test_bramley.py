@@ -1,0 +1,138 @@
+"""The Bramley et al. (2018) preset: its units, hypotheses, conditions, recording format and the
+observer over recorded frames."""
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from physim import bramley, recorded
+from physim import observer as O
+from physim.gamelog import simulated_log
+from physim.hypotheses import code_from_forces
+from physim.physics import WorldConfig
+from physim.physics.box2d_reference import box2d_rollout
+from physim.physics.state import PuckState
+from physim.physics.stepper import rollout
+
+
+N_STEPS = 30  # every rollout here has this length and one world, so they share one program
+
+
+def test_preset_units_match_their_world_in_box2d():
+    """A puck under one known force accelerates as G M_i / d^2 with M = density * pi r^2, and
+    physim's preset (masses = densities) follows pybox2d run in their own units."""
+    r = bramley.RADIUS
+    area = math.pi * r * r
+    pos = np.array([[1.0, 2.0], [3.0, 2.0], [5.0, 1.0], [5.0, 3.0]], np.float32)
+    vel = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 3.0], [1.0, -1.0]], np.float32)
+    dens = np.array([2.0, 1.0, 1.0, 1.0], np.float32)
+    forces = bramley.force_matrix([3, 0, 0, 0, 0, -3])  # A and B attract with G = 3
+    cursor = np.tile(np.array([[4.0, 1.5]], np.float32), (N_STEPS, 1))  # puck 3 held
+    ours = rollout(bramley.WORLD, PuckState(pos=pos, vel=vel), dens, forces, 3, cursor)
+    g_accel = 3.0 * (dens[0] * area) / 2.0**2  # on B, towards A
+    damped = g_accel * bramley.WORLD.dt / (1 + bramley.WORLD.dt * bramley.WORLD.linear_damping)
+    assert float(ours.vel[0, 1, 0]) == pytest.approx(-damped, rel=1e-5)
+    assert float(ours.vel[0, 0, 0]) == pytest.approx(damped / 2, rel=1e-5)  # A is twice as heavy
+    # the whole preset, the held puck included, against Box2D with body masses and their gain
+    theirs = WorldConfig(control_strength=0.2 * area)  # gain 0.2 N s / m on kg masses
+    assert theirs.control_gain == pytest.approx(0.2)
+    b_pos, _ = box2d_rollout(theirs, pos, vel, dens * area, forces, 3, cursor)
+    np.testing.assert_allclose(np.asarray(ours.pos), b_pos, atol=2e-5)
+    default_units, _ = box2d_rollout(WorldConfig(), pos, vel, dens, forces, 3, cursor)
+    assert np.abs(default_units - b_pos).max() > 1e-3  # the units matter
+
+
+def test_space_and_question_marginals():
+    sp = bramley.space()
+    assert (sp.n_masses, sp.n_forces, sp.size) == (3, 729, 2187)
+    assert np.array_equal(sp.force_codes, np.arange(729))
+    ab = bramley.ab_force_index(np.arange(729))
+    assert np.array_equal(np.bincount(ab), [243, 243, 243])
+    # the A-B force group is the sign of the (B, A) entry: repel, none, attract
+    np.testing.assert_array_equal(np.sign(sp.forces[:, 1, 0]), ab - 1)
+    lp = np.full(2187, -math.log(2187), np.float32)
+    lp_truth = np.full(2187, -1e9, np.float32)
+    h = sp.flat_index(2, 500)  # B heavier, force code 500
+    lp_truth[h] = 0.0
+    for log_p, heavy, rel in ((lp, 1 / 3, 1 / 3), (lp_truth, None, None)):
+        lm, lf = bramley.question_marginals(jnp.asarray(log_p))
+        if heavy is not None:
+            np.testing.assert_allclose(np.exp(lm), heavy, rtol=1e-5)
+            np.testing.assert_allclose(np.exp(lf), rel, rtol=1e-5)
+        else:
+            assert bramley.MASS_ANSWERS[int(np.argmax(lm))] == "B"
+            assert bramley.FORCE_ANSWERS[int(np.argmax(lf))] == bramley.FORCE_ANSWERS[500 // 243]
+    with pytest.raises(ValueError, match="masses must be one of"):
+        bramley.mass_index([3, 1, 1, 1])
+
+
+def test_conditions_and_answers_tables():
+    test, train = bramley.conditions("test"), bramley.conditions("train")
+    assert (len(test.conditions), len(train.conditions), len(bramley.conditions("all").conditions)) == (90, 270, 360)
+    assert set(test.participant) == set(bramley.TEST_PARTICIPANTS)
+    assert not set(test.participant) & set(train.participant)
+    cs = test.conditions
+    assert np.all(cs.masses[:, 2:] == 1) and np.all(np.abs(cs.vel) <= 12)
+    np.testing.assert_array_equal(code_from_forces(cs.forces), cs.force_index)
+    # frame-1 states as recorded: fast pucks may overlap or sit partly in a wall (docs/humans.md)
+    assert np.all((cs.pos > 0) & (cs.pos < [bramley.WORLD.width + 0.2, bramley.WORLD.height + 0.2]))
+    # nine worlds per participant: the A-B force crossed with the target masses
+    for p in bramley.TEST_PARTICIPANTS:
+        k = test.participant == p
+        pairs = set(zip(cs.mass_index[k], bramley.ab_force_index(cs.force_index[k])))
+        assert len(pairs) == 9
+    ans = [a for a in bramley.answers() if not a["practice"]]
+    assert len(ans) == 720
+    acc = {q: np.mean([a["correct"] for a in ans if a["question"] == q]) for q in ("mass", "force")}
+    assert acc["force"] == pytest.approx(0.733, abs=1e-3) and acc["mass"] == pytest.approx(0.617, abs=1e-3)
+    with pytest.raises(ValueError, match="unknown split"):
+        bramley.conditions("dev")
+
+
+def _physim_game():
+    """A Bramley-world game simulated by physim: puck 2 dragged for N_STEPS frames."""
+    cs = bramley.conditions("test").conditions
+    i = 4
+    cursor = np.tile(np.array([[3.0, 2.0]], np.float32), (N_STEPS + 1, 1))
+    traj = rollout(bramley.WORLD, PuckState(pos=cs.pos[i], vel=cs.vel[i]), cs.masses[i],
+                   cs.forces[i], 2, cursor[:N_STEPS])
+    pos = np.concatenate([cs.pos[i][None], traj.pos])
+    vel = np.concatenate([cs.vel[i][None], traj.vel])
+    return simulated_log(pos, vel, cursor, np.full(N_STEPS + 1, 2), cs.masses[i], cs.forces[i],
+                         task="both", world=bramley.NAME, player="physim")
+
+
+def test_recording_format_round_trip(tmp_path):
+    g = _physim_game()
+    bramley.write_recordings(tmp_path / "rec.json", [g])
+    bramley.write_truths(tmp_path / "truth.csv", [g])
+    (back,) = bramley.read_recordings(tmp_path / "rec.json", tmp_path / "truth.csv")
+    for f in ("pos", "vel", "held", "masses", "forces"):
+        np.testing.assert_array_equal(getattr(back, f), getattr(g, f))
+    np.testing.assert_allclose(back.cursor, g.cursor, atol=1e-6)
+    np.testing.assert_allclose(back.time_ms, g.time_ms)
+    assert back.world == bramley.NAME
+    with pytest.raises(FileNotFoundError):
+        bramley.read_recordings(tmp_path / "none.json", tmp_path / "truth.csv")
+
+
+def test_observer_over_recorded_frames_finds_the_truth():
+    g = _physim_game()
+    sp = bramley.space()
+    score = recorded.score_log(bramley.WORLD, O.ObserverConfig(), sp, g)
+    assert score.log_likelihood.shape == (3, 2187) and list(score.frames) == [0, 10, 20, 30]
+    # the record came from physim itself: the truth replays every window (fresh solver state
+    # aside) and holds the largest posterior
+    assert score.truth == sp.flat_index(int(bramley.mass_index(g.masses)),
+                                        int(code_from_forces(g.forces)))
+    assert int(np.argmax(score.log_posterior[-1])) == score.truth
+    assert score.log_likelihood[:, score.truth].min() > -1e-3
+    lm, lf = bramley.question_marginals(score.log_posterior)
+    h0 = -np.sum(np.exp(lm[0]) * lm[0]) / math.log(2)
+    h3 = -np.sum(np.exp(lm[-1]) * lm[-1]) / math.log(2)
+    assert h0 == pytest.approx(math.log2(3), rel=1e-5) and h3 < h0
+    bad = simulated_log(g.pos[:8], g.vel[:8], g.cursor[:8], g.held[:8], g.masses, g.forces)
+    with pytest.raises(ValueError, match="needs more than 10 frames"):
+        recorded.score_log(bramley.WORLD, O.ObserverConfig(), sp, bad)
