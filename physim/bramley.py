@@ -185,8 +185,9 @@ def read_recordings(json_path, truth_csv) -> list:
     the step from row t to row t + 1, which is GameLog's convention as it is.
     truth_csv: one row per trial with ``file_index`` (the position in the JSON list), the
     masses ``massA_object1``, ``massB_object2``, ``mass_object3``, ``mass_object4``, the pair
-    forces ``lf1``..``lf6`` and, if present, ``resp_relationship``, ``resp_relationshipconf``,
-    ``resp_mass``, ``resp_massconf`` (kept in ``meta``).
+    forces ``lf1``..``lf6`` and, if present, the answers ``resp_mass`` (A, same, B) and
+    ``resp_relationship`` (attract, none, repel) with their 0-100 confidences ``resp_massconf``
+    and ``resp_relationshipconf``, kept in ``meta["answers"]`` and ``meta["confidence"]``.
     """
     import json
 
@@ -222,8 +223,11 @@ def read_recordings(json_path, truth_csv) -> list:
         masses = np.array([float(r[k]) for k in ("massA_object1", "massB_object2",
                                                  "mass_object3", "mass_object4")], np.float32)
         forces = force_matrix([float(r[f"lf{k}"]) for k in range(1, 7)])
-        meta = {k: r[k] for k in ("resp_relationship", "resp_relationshipconf", "resp_mass",
-                                  "resp_massconf", "participant", "order", "worldId") if k in r}
+        meta = {k: r[k] for k in ("participant", "order", "worldId") if k in r}
+        for q, col in (("mass", "resp_mass"), ("force", "resp_relationship")):
+            if r.get(col):
+                meta.setdefault("answers", {})[q] = r[col]
+                meta.setdefault("confidence", {})[q] = float(r[col + "conf"])
         logs.append(GameLog(pos=pos, vel=vel, cursor=cursor, held=held, button=held > 0,
                             time_ms=time_ms - time_ms[0], masses=masses, forces=forces,
                             task="both", world=NAME, condition=-1,

@@ -22,7 +22,13 @@ Fields (host-side numpy; T frames):
   world:     the world preset's name ("paper", "bramley2018").
   condition: the condition's id (an index into the task's condition set, or -1).
   player:    who played ("random", "planner", "P03", a participant token, ...).
-  meta:      free-form JSON-able dict (answers, confidence, browser, seed, ...).
+  meta:      free-form JSON-able dict (browser, seed, ...). The scorer
+             (``experiments.score_humans``) reads two keys where present:
+             ``answers`` {question: answer} and ``confidence`` {question: 0-100}, with
+             questions "mass" and "force". Answers are the question's own words in the
+             bramley2018 world (``physim.bramley.MASS_ANSWERS`` / ``FORCE_ANSWERS``) and, in
+             the paper's world, the mass vector [4] / the six pair forces in
+             ``physim.bramley.LF_PAIRS`` order.
 
 Many games are stored in one columnar ``.npz`` (:func:`save_logs`, :func:`load_logs`): the
 frame columns concatenated over games, ``offsets`` [G + 1] marking each game's rows, and the
