@@ -174,7 +174,7 @@ def test_mouse_run_per_window_and_metrics_long(mouse_run, tmp_path, capsys):
 
 
 def test_csv_and_parquet_agree(discrete_run, mouse_run, tmp_path, capsys):
-    import pyarrow.parquet as pq  # in the test extra
+    import pyarrow.parquet as pq
     assert _export(discrete_run, mouse_run, "--out", tmp_path / "c") == 0
     assert _export(discrete_run, mouse_run, "--format", "parquet", "--out", tmp_path / "p") == 0
     for name in ("games", "actions", "episodes", "progress"):
