@@ -136,3 +136,34 @@ def test_observer_over_recorded_frames_finds_the_truth():
     bad = simulated_log(g.pos[:8], g.vel[:8], g.cursor[:8], g.held[:8], g.masses, g.forces)
     with pytest.raises(ValueError, match="needs more than 10 frames"):
         recorded.score_log(bramley.WORLD, O.ObserverConfig(), sp, bad)
+
+
+def test_frame_csv_round_trip_and_scoring_table(tmp_path):
+    from experiments.score_humans import TRIAL_COLUMNS, report_lines, score_games
+    from physim.gamelog_csv import read_csv_logs, write_csv_logs
+
+    g = _physim_game()
+    g = type(g)(**{**g.__dict__, "meta": {"answers": {"mass": "B", "force": "attract"},
+                                         "confidence": {"mass": 80.0, "force": 20.0}}})
+    write_csv_logs(tmp_path / "games.csv", [g], ["trial-1"])
+    (back,) = read_csv_logs(tmp_path / "games.csv")
+    for f in ("pos", "vel", "cursor", "held", "button", "time_ms", "masses", "forces"):
+        np.testing.assert_array_equal(getattr(back, f), getattr(g, f))
+    assert back.meta["answers"] == g.meta["answers"] and back.world == bramley.NAME
+    trials, windows = score_games([back])
+    (row,) = trials
+    assert set(row) == set(TRIAL_COLUMNS) and len(windows) == 4
+    truth = bramley.QUESTIONS["mass"][int(bramley.mass_index(g.masses))]
+    assert row["mass_truth"] == truth and row["mass_answer"] == "B"
+    assert row["mass_answer_correct"] == float(truth == "B")
+    assert row["mass_map"] == truth and row["mass_p_truth"] > 1 / 3 and row["mass_bits_end"] > 0
+    assert windows[0]["mass_entropy"] == pytest.approx(math.log2(3), rel=1e-5)
+    assert any("bramley2018 | mass | 1 | 1 |" in line for line in report_lines(trials))
+    # a broken file names its problem
+    text = (tmp_path / "games.csv").read_text().splitlines()
+    (tmp_path / "bad.csv").write_text("\n".join([text[0].replace(",held,", ",grip,")] + text[1:]))
+    with pytest.raises(ValueError, match="missing columns"):
+        read_csv_logs(tmp_path / "bad.csv")
+    (tmp_path / "gap.csv").write_text("\n".join(text[:3] + text[4:]))
+    with pytest.raises(ValueError, match="consecutive"):
+        read_csv_logs(tmp_path / "gap.csv")
