@@ -18,6 +18,10 @@ condition, actions, target_bits and mismatched_bits (lists, one entry per action
 nearest_start and nearest_end (the distance from the controlled puck to its nearest other
 puck at the start and end of each action; null when no puck is controlled), done_step,
 solved; then prints a one-line JSON summary per run. Usage errors exit with code 2.
+Beside it, ``OUT/games.npz`` holds the same games frame by frame
+(:class:`physim.gamelog.GameLog`, replayed by :mod:`experiments.gamelogs`; ``player`` names the
+policy, ``meta`` holds its seed, split and per-step rewards), for every policy, discrete and
+mouse: what :mod:`experiments.strategies` classifies.
 
 ``--search N`` plays a trained Q-network run (the belief agent's, for example) with
 :func:`agents.planning.search.search_policy` instead of its greedy argmax: the network's N best actions,
@@ -53,7 +57,7 @@ from agents.dqn import training
 from agents.mouse import evaluation as mouse_evaluation, ppo as mouse_ppo, scripted as mouse_scripted
 from agents.planning import planner, search
 from agents.dqn.config import TrainConfig, make_config, make_env
-from experiments import runs
+from experiments import gamelogs, runs
 from physim.conditions import SPLITS
 from physim.observer import TARGETS
 
@@ -89,20 +93,26 @@ def load_carry(run_dir: Path):
     return cfg, carry
 
 
-def evaluate(cfg: TrainConfig, policy, split: str, seed: int) -> list[dict]:
-    """Play every condition of ``split``; the eval.jsonl rows."""
+def evaluate(cfg: TrainConfig, policy, split: str, seed: int, player: str = ""):
+    """Play every condition of ``split``: (the eval.jsonl rows, the games as GameLogs)."""
     env = make_env(cfg, split)
     conditions = np.arange(env.n_conditions)
     games = evaluation.play(env, policy, jax.random.PRNGKey(seed), conditions)
-    return evaluation.game_records(games, conditions)
+    logs = gamelogs.discrete_logs(env, games, conditions, player or cfg.model,
+                                  dict(seed=cfg.seed, eval_seed=seed, split=split))
+    return evaluation.game_records(games, conditions), logs
 
 
-def evaluate_mouse(cfg: mouse_ppo.MousePPOConfig, policy, split: str, seed: int) -> list[dict]:
-    """Play every condition of ``split`` on the mouse task; the eval.jsonl rows."""
+def evaluate_mouse(cfg: mouse_ppo.MousePPOConfig, policy, split: str, seed: int,
+                   player: str = ""):
+    """Play every condition of ``split`` on the mouse task: (the eval.jsonl rows, the
+    games as GameLogs)."""
     env = mouse_ppo.make_eval_env(cfg, split)
     conditions = np.arange(env.n_conditions)
     games = mouse_evaluation.play(env, policy, jax.random.PRNGKey(seed), conditions)
-    return mouse_evaluation.game_records(games, conditions)
+    logs = gamelogs.mouse_logs(env, games, conditions, player or "mouse",
+                               dict(seed=cfg.seed, eval_seed=seed, split=split))
+    return mouse_evaluation.game_records(games, conditions), logs
 
 
 def summary(rows: list[dict]) -> dict:
@@ -236,9 +246,11 @@ def main(argv=None):
         jobs = [(cfg, policy, args.out, args.model)]
     for cfg, policy, out, name in jobs:
         play = evaluate_mouse if isinstance(cfg, mouse_ppo.MousePPOConfig) else evaluate
-        rows = play(cfg, policy, args.split, args.seed)
+        player = f"{name}_{args.aim}" if name == "scripted_mouse" else name
+        rows, logs = play(cfg, policy, args.split, args.seed, player)
         out.mkdir(parents=True, exist_ok=True)
         runs.atomic_write_text(out / "eval.jsonl", runs.jsonl_text(rows))
+        gamelogs.write_games(out / gamelogs.GAMES_FILE, logs)
         print(json.dumps(dict(model=name, task=cfg.task, split=args.split, **summary(rows))))
     return 0
 

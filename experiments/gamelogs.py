@@ -1,0 +1,320 @@
+"""Games of any policy as frame logs (:class:`physim.gamelog.GameLog`), by replaying their
+controls through the physics.
+
+    python -m experiments.gamelogs DIR [DIR ...]
+
+A discrete game is its condition's start state, the 40-frame passive window (nothing held),
+then each action's 40 frames (the puck ``a % 5`` held, the cursor on the action's eased path
+from where the last one ended, (0, 0) at the start); a mouse game is the same passive
+window, then 10 frames per window (the window's held puck, the cursor moving at the action's
+velocity from (0.25, 0.25)). :func:`replay` simulates the true world of G games along those
+per-frame controls in one batched, jitted rollout (``physim.physics.stepper.rollout_flat``
+with a controlled puck per frame, the physics the observer runs for the observed world), so
+the frames are the game's (float rounding aside: the games were simulated in another
+program). The logs carry each step's rewards in ``meta["segments"]``: ``first`` (the frame
+of each action's or window's first state), ``frames`` (its length), ``target_bits`` and
+``mismatched_bits``; also ``meta["kind"]`` ("discrete" or "mouse"), ``meta["done_step"]``,
+``meta["solved"]``, ``meta["split"]``. A game that ends while holding a puck ends with
+``held[-1]`` = that puck (it was never released).
+
+:func:`discrete_logs` and :func:`mouse_logs` turn the games of ``agents.evaluation.play`` /
+``agents.mouse.evaluation.play`` into logs (``experiments.evaluate`` writes them as
+``games.npz`` beside ``eval.jsonl``); :func:`logs_from_rows` does the same from an
+``eval.jsonl`` (a discrete game's actions are exact there; a mouse game's velocities are
+rounded to 4 decimals, so its replay is close to, not exactly, the game played). The command
+writes ``DIR/games.npz`` for each DIR holding an ``eval.jsonl`` and a ``config.json``, or
+whose games a ``--model`` evaluation wrote (it reads ``DIR/eval.jsonl`` with ``--task``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import sys
+from pathlib import Path
+from typing import Optional, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from physim.actions import DEFAULT_FRAMES, N_OBJECTS, action_path, clip_cursor, progress
+from physim.gamelog import GameLog, save_logs
+from physim.physics.config import WorldConfig
+from physim.physics.state import PuckState
+from physim.physics.stepper import rollout_flat
+
+PASSIVE_FRAMES = DEFAULT_FRAMES
+"""Frames of the passive window that starts every game (nothing held)."""
+GAMES_FILE = "games.npz"
+PAD_GAMES = 64
+"""Games are replayed in batches padded to a multiple of this, and controls to
+:data:`PAD_FRAMES`, so that every evaluation (20 test or 60 training games, discrete or
+mouse) runs one compiled replay program."""
+PAD_FRAMES = 960
+"""24 actions x 40 frames = 96 windows x 10 frames."""
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _replay(cfg: WorldConfig, world: PuckState, masses, forces, held, cursor):
+    _, (p, v) = rollout_flat(cfg, world, masses, forces, held, cursor)
+    return jnp.swapaxes(p, 0, 1), jnp.swapaxes(v, 0, 1)
+
+
+def replay(cfg: WorldConfig, world: PuckState, masses, forces, held, cursor):
+    """The true world of G games along per-frame controls, from ``world`` (PuckState [G, 4,
+    2], warm-start impulses used if present): masses [G, 4], forces [G, 4, 4], held int [G, T]
+    (the puck controlled in step t, 0 none), cursor float [G, T, 2] (NaN where nothing is
+    held is fine) -> pos, vel float32 [G, T, 4, 2], the state after each step.
+
+    The batch runs padded to a multiple of :data:`PAD_GAMES` games (at least 2: XLA compiles
+    a batch of one world differently) and :data:`PAD_FRAMES` frames, so every evaluation
+    shares one compiled program."""
+    pos0 = np.asarray(world.pos, np.float32)
+    held = np.asarray(held, np.int32)
+    cursor = np.nan_to_num(np.asarray(cursor, np.float32))
+    if pos0.ndim != 3 or held.ndim != 2 or cursor.shape != held.shape + (2,) \
+            or held.shape[0] != pos0.shape[0] or held.shape[0] == 0:
+        raise ValueError(f"replay: need world.pos [G, 4, 2], held [G, T], cursor [G, T, 2] with "
+                         f"G >= 1; got {pos0.shape}, {held.shape}, {cursor.shape}")
+    if held.min(initial=0) < 0 or held.max(initial=0) > 4:
+        raise ValueError("replay: held must lie in 0..4")
+    g, t = held.shape
+    rows = max(2, -(-g // PAD_GAMES) * PAD_GAMES)
+    cols = max(t, PAD_FRAMES)
+    more = lambda a: np.concatenate([a, np.repeat(a[-1:], rows - g, 0)], 0)  # noqa: E731
+    world = jax.tree_util.tree_map(lambda a: jnp.asarray(more(np.asarray(a, np.float32))),
+                                   world.with_solver_state())
+    held = np.pad(more(held), ((0, 0), (0, cols - t)))
+    cursor = np.pad(more(cursor), ((0, 0), (0, cols - t), (0, 0)))
+    p, v = _replay(cfg, world, jnp.asarray(more(np.asarray(masses, np.float32))),
+                   jnp.asarray(more(np.asarray(forces, np.float32))), jnp.asarray(held),
+                   jnp.asarray(cursor))
+    return np.asarray(p)[:g, :t], np.asarray(v)[:g, :t]
+
+
+def simulate(cfg: WorldConfig, pos0, vel0, masses, forces, held, cursor):
+    """:func:`replay` from fresh start states pos0, vel0 [G, 4, 2], with the start prepended:
+    pos, vel float32 [G, T + 1, 4, 2] (frame 0 the start), for synthetic games."""
+    pos0 = np.asarray(pos0, np.float32)
+    vel0 = np.asarray(vel0, np.float32)
+    p, v = replay(cfg, PuckState(pos=jnp.asarray(pos0), vel=jnp.asarray(vel0)), masses, forces,
+                  held, cursor)
+    return np.concatenate([pos0[:, None], p], 1), np.concatenate([vel0[:, None], v], 1)
+
+
+def _passive(env, index):
+    """Frames 0..40 of games at conditions ``index`` (the start state, then the passive window
+    as the environment's reset table holds it) and the world after it (with impulses)."""
+    base = getattr(env, "discrete", env)  # a MouseEnv's reset is its discrete task's
+    state = jax.vmap(base.reset_to)(jnp.asarray(index, jnp.int32))
+    obs = np.asarray(state.info["observation"], np.float64)             # [G, 40, 4, 4]
+    world = jax.tree_util.tree_map(np.asarray, state.pipeline_state.world)
+    speed, phi = obs[..., 0], obs[..., 1]
+    pos = obs[..., 2:4]
+    vel = np.stack([speed * np.cos(phi), speed * np.sin(phi)], -1)
+    c = env.conditions
+    pos = np.concatenate([np.asarray(c.pos)[index][:, None], pos], 1).astype(np.float32)
+    vel = np.concatenate([np.asarray(c.vel)[index][:, None], vel], 1).astype(np.float32)
+    return pos, vel, world
+
+
+def discrete_controls(actions, n_frames: int = DEFAULT_FRAMES):
+    """actions int [G, S] -> held int32 [G, S * T], cursor float32 [G, S * T, 2]: each
+    action's puck and eased path, chained from the cursor (0, 0) (docs/spec.md, section 3)."""
+    actions = np.asarray(actions, np.int32)
+    p = progress(n_frames)
+
+    def one(cursor, a):
+        path = action_path(a, cursor, p)
+        return path[-1], path
+
+    def game(acts):
+        _, paths = jax.lax.scan(one, jnp.zeros(2, jnp.float32), acts)
+        return paths.reshape(-1, 2)
+
+    cursor = np.asarray(jax.jit(jax.vmap(game))(jnp.asarray(actions)))
+    held = np.repeat(actions % N_OBJECTS, n_frames, axis=1).astype(np.int32)
+    return held, cursor
+
+
+def mouse_controls(actions, held, window: int = 10):
+    """actions float [G, S, 3] (cleaned, as played), held int [G, S] -> held int32
+    [G, S * window], cursor float32 [G, S * window, 2] (physim.mouse.window_path, chained
+    from (0.25, 0.25))."""
+    from physim.mouse import MAX_CURSOR_SPEED, window_path
+
+    actions = np.asarray(actions, np.float32)
+
+    def one(cursor, a):
+        path = window_path(cursor, a[:2] * jnp.float32(MAX_CURSOR_SPEED), window)
+        return path[-1], path
+
+    def game(acts):
+        _, paths = jax.lax.scan(one, clip_cursor(jnp.zeros(2)), acts)
+        return paths.reshape(-1, 2)
+
+    cursor = np.asarray(jax.jit(jax.vmap(game))(jnp.asarray(actions)))
+    return np.repeat(np.asarray(held, np.int32), window, axis=1), cursor
+
+
+def _logs(env, index, held, cursor, button, seg_frames, done_step, target_bits,
+          mismatched_bits, player, kind, meta, solved=None):
+    """GameLogs of G games from per-step controls (see the module docstring)."""
+    index = np.asarray(index, np.int64)
+    g = len(index)
+    cfg_world = env.cfg_world
+    conditions = env.conditions
+    pre = np.zeros((g, PASSIVE_FRAMES), np.int32)
+    held_f = np.concatenate([pre, held], 1)
+    cursor_f = np.concatenate([np.full((g, PASSIVE_FRAMES, 2), np.nan, np.float32), cursor], 1)
+    button_f = np.concatenate([np.zeros((g, PASSIVE_FRAMES), bool), button], 1)
+    masses = np.asarray(conditions.masses)[index]
+    forces = np.asarray(conditions.forces)[index]
+    pos0, vel0, world = _passive(env, index)
+    pos, vel = replay(cfg_world, world, masses, forces, held, cursor)
+    pos, vel = np.concatenate([pos0, pos], 1), np.concatenate([vel0, vel], 1)
+    # one more control column: the last state's (no step follows it)
+    held_f, cursor_f, button_f = (np.concatenate([a, a[:, -1:]], 1)
+                                  for a in (held_f, cursor_f, button_f))
+    logs = []
+    for i in range(g):  # host-side packing of each game's rows
+        steps = int(done_step[i])
+        t = PASSIVE_FRAMES + steps * seg_frames + 1
+        h = held_f[i, :t].copy()
+        c = cursor_f[i, :t].copy()
+        b = button_f[i, :t].copy()
+        h[-1] = h[-2] if steps else 0  # the game ends: nothing releases what it holds
+        b[-1] = b[-2] if steps else False
+        c[-1] = c[-2]
+        first = [PASSIVE_FRAMES + 1 + j * seg_frames for j in range(steps)]
+        info = dict(meta, kind=kind, done_step=steps,
+                    segments=dict(first=first, frames=seg_frames,
+                                  target_bits=[float(x) for x in target_bits[i][:steps]],
+                                  mismatched_bits=[float(x) for x in mismatched_bits[i][:steps]]))
+        if solved is not None:
+            info["solved"] = bool(solved[i])
+        logs.append(GameLog(pos=pos[i, :t], vel=vel[i, :t], cursor=c, held=h, button=b,
+                            time_ms=np.arange(t) * (1000.0 * cfg_world.dt), masses=masses[i],
+                            forces=forces[i], task=env.target, world="paper",
+                            condition=int(index[i]), player=player, meta=info))
+    return logs
+
+
+def discrete_logs(env, games: dict, conditions, player: str, meta: Optional[dict] = None):
+    """GameLogs of discrete games: ``env`` a PhysimEnv, ``games`` the arrays of
+    ``agents.evaluation.play`` (actions [G, 24], target_bits, mismatched_bits, done_step,
+    solved), ``conditions`` int [G] its condition indices."""
+    n_frames = env.cfg_obs.n_frames
+    held, cursor = discrete_controls(games["actions"], n_frames)
+    return _logs(env, conditions, held, cursor, held > 0, n_frames, games["done_step"],
+                 games["target_bits"], games["mismatched_bits"], player, "discrete",
+                 dict(meta or {}), games.get("solved"))
+
+
+def mouse_logs(env, games: dict, conditions, player: str, meta: Optional[dict] = None):
+    """GameLogs of mouse games: ``env`` a MouseEnv, ``games`` the arrays of
+    ``agents.mouse.evaluation.play`` (actions [G, 96, 3], held [G, 96], ...)."""
+    from physim.mouse import WINDOW_FRAMES
+
+    held, cursor = mouse_controls(games["actions"], games["held"], WINDOW_FRAMES)
+    button = np.repeat(np.asarray(games["actions"])[..., 2] > 0, WINDOW_FRAMES, axis=1)
+    return _logs(env, conditions, held, cursor, button, WINDOW_FRAMES, games["done_step"],
+                 games["target_bits"], games["mismatched_bits"], player, "mouse",
+                 dict(meta or {}), games.get("solved"))
+
+
+def games_from_rows(rows: Sequence[dict], mouse: bool) -> tuple[dict, np.ndarray]:
+    """The ``play`` arrays (padded) and condition indices of ``eval.jsonl`` rows."""
+    if not rows:
+        raise ValueError("no games in the rows")
+    steps = max(1, max(int(r["done_step"]) for r in rows))
+    g = len(rows)
+    out = dict(done_step=np.array([int(r["done_step"]) for r in rows]),
+               solved=np.array([bool(r.get("solved", False)) for r in rows]),
+               target_bits=np.zeros((g, steps), np.float32),
+               mismatched_bits=np.zeros((g, steps), np.float32))
+    if mouse:
+        out["actions"] = np.zeros((g, steps, 3), np.float32)
+        out["held"] = np.zeros((g, steps), np.int32)
+    else:
+        out["actions"] = np.zeros((g, steps), np.int32)
+    for i, r in enumerate(rows):
+        k = int(r["done_step"])
+        if k:
+            out["actions"][i, :k] = np.asarray(r["actions"])
+            out["target_bits"][i, :k] = r["target_bits"]
+            out["mismatched_bits"][i, :k] = r["mismatched_bits"]
+            if mouse:
+                out["held"][i, :k] = r["held"]
+    return out, np.array([int(r["condition"]) for r in rows])
+
+
+def policy_name(run_dir: Path) -> str:
+    """What a run directory played, from its config.json (or its folder name)."""
+    search = run_dir.name == "search"
+    cfg_path = (run_dir.parent if search else run_dir) / "config.json"
+    if cfg_path.exists():
+        cfg = json.loads(cfg_path.read_text())
+        if cfg.get("kind") == "mouse_ppo":
+            return "mouse_ppo"
+        model = cfg.get("model", "")
+        return f"{model}+search" if search else model
+    return run_dir.name
+
+
+def write_games(path: Path, logs) -> None:
+    """``path`` (a games.npz) written atomically."""
+    save_logs(path, logs)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.gamelogs",
+                                 description="Write DIR/games.npz from DIR/eval.jsonl by "
+                                             "replaying its games' controls.")
+    ap.add_argument("dirs", type=Path, nargs="+", help="folders holding an eval.jsonl")
+    ap.add_argument("--task", choices=("mass", "force"),
+                    help="the task, where DIR has no config.json (a --model evaluation)")
+    ap.add_argument("--player", help="the player's name (default: the run's model)")
+    ap.add_argument("--mouse", action="store_true",
+                    help="the games are mouse games (default: read from config.json or rows)")
+    ap.add_argument("--split", choices=("train", "test"), default="test")
+    args = ap.parse_args(argv)
+    from experiments import runs
+
+    for d in args.dirs:
+        if not (d / "eval.jsonl").exists():
+            ap.error(f"{d}: no eval.jsonl")
+    runs.check_writable(ap, *args.dirs)
+    for d in args.dirs:
+        rows = [json.loads(line) for line in (d / "eval.jsonl").read_text().splitlines() if line]
+        cfg_dir = d.parent if d.name == "search" else d
+        task = args.task
+        if (cfg_dir / "config.json").exists():
+            task = json.loads((cfg_dir / "config.json").read_text()).get("task", task)
+        if task is None:
+            ap.error(f"{d}: no config.json; give --task")
+        mouse = args.mouse or (bool(rows) and "held" in rows[0])
+        games, conds = games_from_rows(rows, mouse)
+        player = args.player or policy_name(d)
+        seed_dir = cfg_dir.name
+        meta = dict(source=str(d), split=args.split)
+        if seed_dir.startswith("seed_") and seed_dir[5:].isdigit():
+            meta["seed"] = int(seed_dir[5:])
+        if mouse:
+            from physim.mouse import MouseEnv
+            env = MouseEnv(task, split=args.split)
+            logs = mouse_logs(env, games, conds, player, meta)
+        else:
+            from physim.env import PhysimEnv
+            env = PhysimEnv(task, split=args.split)
+            logs = discrete_logs(env, games, conds, player, meta)
+        write_games(d / GAMES_FILE, logs)
+        print(json.dumps(dict(dir=str(d), player=player, task=task, games=len(logs),
+                              frames=int(sum(g.n_frames for g in logs)))))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
