@@ -29,6 +29,7 @@ whose games a ``--model`` evaluation wrote (it reads ``DIR/eval.jsonl`` with ``-
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import json
 import sys
@@ -68,8 +69,8 @@ def replay(cfg: WorldConfig, world: PuckState, masses, forces, held, cursor):
     (the puck controlled in step t, 0 none), cursor float [G, T, 2] (NaN where nothing is
     held is fine) -> pos, vel float32 [G, T, 4, 2], the state after each step.
 
-    The batch runs padded to a multiple of :data:`PAD_GAMES` games (at least 2: XLA compiles
-    a batch of one world differently) and :data:`PAD_FRAMES` frames, so every evaluation
+    The games run in blocks of :data:`PAD_GAMES`, padded (at least 2 games: XLA compiles a
+    batch of one world differently; at least :data:`PAD_FRAMES` frames), so every evaluation
     shares one compiled program."""
     pos0 = np.asarray(world.pos, np.float32)
     held = np.asarray(held, np.int32)
@@ -81,6 +82,12 @@ def replay(cfg: WorldConfig, world: PuckState, masses, forces, held, cursor):
     if held.min(initial=0) < 0 or held.max(initial=0) > 4:
         raise ValueError("replay: held must lie in 0..4")
     g, t = held.shape
+    if g > PAD_GAMES:  # blocks of PAD_GAMES: one program for any number of games
+        parts = [replay(cfg, jax.tree_util.tree_map(lambda a: a[i:i + PAD_GAMES], world),
+                        np.asarray(masses)[i:i + PAD_GAMES], np.asarray(forces)[i:i + PAD_GAMES],
+                        held[i:i + PAD_GAMES], cursor[i:i + PAD_GAMES])
+                 for i in range(0, g, PAD_GAMES)]
+        return tuple(np.concatenate([q[j] for q in parts]) for j in (0, 1))
     rows = max(2, -(-g // PAD_GAMES) * PAD_GAMES)
     cols = max(t, PAD_FRAMES)
     more = lambda a: np.concatenate([a, np.repeat(a[-1:], rows - g, 0)], 0)  # noqa: E731
@@ -223,6 +230,51 @@ def mouse_logs(env, games: dict, conditions, player: str, meta: Optional[dict] =
     return _logs(env, conditions, held, cursor, button, WINDOW_FRAMES, games["done_step"],
                  games["target_bits"], games["mismatched_bits"], player, "mouse",
                  dict(meta or {}), games.get("solved"))
+
+
+def mouse_grain(env, logs, window: int = 10) -> list:
+    """The discrete games ``logs`` (of ``env``, a PhysimEnv) replayed at the mouse task's
+    grain: in each 10-frame window the cursor moves at a constant velocity
+    (``physim.mouse.window_path``) to the point where the discrete path is at the window's
+    end, holding the discrete game's puck (a discrete action grabs its puck wherever the
+    cursor is, which MouseEnv's button does not, so the held puck is kept as it was). The
+    same start, passive window and physics; the logs' other fields are kept."""
+    from physim.mouse import window_path
+
+    logs = list(logs)
+    if not logs:
+        raise ValueError("mouse_grain: no games")
+    steps = [(g.n_frames - 1 - PASSIVE_FRAMES) for g in logs]
+    if any(s % window for s in steps):
+        raise ValueError(f"mouse_grain: the games' control frames must be whole {window}-frame "
+                         "windows")
+    t = max(steps)
+    g_count = len(logs)
+    held = np.zeros((g_count, t), np.int32)
+    ends = np.zeros((g_count, t // window, 2), np.float32)
+    for i, g in enumerate(logs):
+        held[i, :steps[i]] = g.held[PASSIVE_FRAMES:PASSIVE_FRAMES + steps[i]]
+        c = g.cursor[PASSIVE_FRAMES:PASSIVE_FRAMES + steps[i]].reshape(-1, window, 2)[:, -1]
+        ends[i, :len(c)] = c
+        ends[i, len(c):] = c[-1] if len(c) else 0.0
+    start = np.zeros((g_count, 1, 2), np.float32)  # the discrete task's start cursor
+    prev = np.concatenate([start, ends[:, :-1]], 1)
+    cursor = np.asarray(window_path(jnp.asarray(prev), jnp.asarray((ends - prev) / window),
+                                    window)).reshape(g_count, t, 2)
+    index = np.array([g.condition for g in logs])
+    pos0, vel0, world = _passive(env, index)
+    masses = np.stack([g.masses for g in logs])
+    forces = np.stack([g.forces for g in logs])
+    pos, vel = replay(env.cfg_world, world, masses, forces, held, cursor)
+    pos, vel = np.concatenate([pos0, pos], 1), np.concatenate([vel0, vel], 1)
+    out = []
+    for i, g in enumerate(logs):
+        n = g.n_frames
+        c = g.cursor.copy()
+        c[PASSIVE_FRAMES:n - 1] = cursor[i, :n - 1 - PASSIVE_FRAMES]
+        out.append(dataclasses.replace(g, pos=pos[i, :n], vel=vel[i, :n], cursor=c,
+                                       meta=dict(g.meta, grain="mouse")))
+    return out
 
 
 def games_from_rows(rows: Sequence[dict], mouse: bool) -> tuple[dict, np.ndarray]:

@@ -230,6 +230,18 @@ def _trained_lines(s: dict) -> list[str]:
             + ". Their figures and statistics are those of the checkpoint reached.", ""]
 
 
+def strategy_section(result) -> list[str]:
+    """The strategy stage's tables (experiments.strategies), with its figure; none without."""
+    if not result:
+        return []
+    from experiments.strategies import markdown
+
+    text = markdown(result, level=2).splitlines()
+    return text[:2] + ["![strategies](strategies/strategies.png)", "",
+                       "Share of control periods per strategy, each policy beside the people's "
+                       "(the coders' labels of Bramley et al.'s Exp 2).", ""] + text[2:] + [""]
+
+
 def render_report(settings: dict, f: dict, figures: dict[str, str]) -> str:
     """Markdown of the whole report. ``settings``: the reproduction's settings and timings;
     ``figures``: name -> relative path of each PNG."""
@@ -278,6 +290,7 @@ def render_report(settings: dict, f: dict, figures: dict[str, str]) -> str:
                 f"{_yes(ok)} (rule: no significant difference, p >= 0.05).", ""]
     out += _section_loss(f, tasks, models)
     out += _section_behaviour(f, tasks, focus)
+    out += strategy_section(f.get("strategies"))
     out += _timing_lines(s)
     return "\n".join(out) + "\n"
 

@@ -23,6 +23,10 @@ conditions, times one decision of the belief network against the planner's scori
   one worker compiled are loaded, not compiled again, by the other and by every later call
   into DIR (a resumed call, or ``--full`` over a ``--quick`` directory: same programs);
 * ``baselines/<task>_decision_cost.json``: seconds per decision of both;
+* ``strategies/``: the strategy stage (:func:`experiments.strategies.reproduce_stage`): every
+  test game's control periods classified (:mod:`physim.strategies`; the games' frames are the
+  ``games.npz`` that ``experiments.evaluate`` writes), the mixes against the people's,
+  mass against force, bits per strategy-second; the grain agreement with more than one seed;
 * ``figures/fig3a.png`` .. ``fig4c.png`` and ``agents.png`` (the agents side by side;
   :mod:`experiments.figures`), ``stats.json`` (every
   number of the report, :mod:`experiments.findings`), ``report.md`` (each figure and number
@@ -362,6 +366,11 @@ def analyse(out: Path, scale: Scale, settings: dict) -> dict:
                   for t in TARGETS}
     f = findings.all_findings(metrics, test_games)
     f["decision_cost"] = load_costs(out)
+    # the strategy stage: every test game's control periods classified (experiments.strategies)
+    from experiments import strategies
+    strat = strategies.reproduce_stage(out, grain=scale.seeds > 1)
+    if strat is not None:
+        f["strategies"] = strat
     runs.atomic_write_text(out / "stats.json", json.dumps(f, indent=1))
     runs.atomic_write_text(out / "report.md", report.render_report(settings, f, paths))
     return f

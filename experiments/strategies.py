@@ -212,9 +212,11 @@ def analyse(logs, cfg: S.StrategyConfig = S.StrategyConfig(), permutations: int 
         # and each predicate's events per game
         mm, mf = (player == pl) & (task == "mass"), (player == pl) & (task == "force")
         if mm.any() and mf.any():
-            tot = np.maximum(per_game_primary.sum(1, keepdims=True), 1)
-            share_g = per_game_primary / tot
-            flag_share_g = per_game_flags / tot
+            # games with no control period have no mix: they are left out of these tests
+            tot = per_game_primary.sum(1, keepdims=True)
+            mm, mf = mm & (tot[:, 0] > 0), mf & (tot[:, 0] > 0)
+            share_g = per_game_primary / np.maximum(tot, 1)
+            flag_share_g = per_game_flags / np.maximum(tot, 1)
             tests = {}
             for j, c in enumerate(S.CODES):
                 if c in ("multiple",):
@@ -238,7 +240,8 @@ def analyse(logs, cfg: S.StrategyConfig = S.StrategyConfig(), permutations: int 
                                      force=round(float(mass_mix[mf].mean()), 4),
                                      p=round(permutation_p(mass_mix[mm], mass_mix[mf],
                                                            permutations), 5)),
-                encroaching=tests["encroaching"])
+                encroaching=tests["encroaching"], games=dict(mass=int(mm.sum()),
+                                                             force=int(mf.sum())))
         result["policies"][pl] = entry
     # information per strategy-second, per task, pooled over policies and per policy
     info = {}
@@ -309,6 +312,42 @@ def claims(result: dict, alpha: float = 0.05) -> dict:
     return out
 
 
+def grain_agreement(logs, cfg: S.StrategyConfig = S.StrategyConfig()) -> dict:
+    """Per task: how often a discrete game's periods get the same labels when the game is
+    replayed at the mouse task's grain (:func:`experiments.gamelogs.mouse_grain`: the same held
+    pucks, the cursor moving at a constant velocity per 10-frame window to the same points).
+    Only the discrete games of the "paper" world."""
+    from experiments.gamelogs import mouse_grain
+    from physim.env import PhysimEnv
+
+    out = {}
+    for tk in ("mass", "force"):
+        for split in ("test", "train"):
+            mine = [g for g in logs if g.task == tk and g.world == "paper"
+                    and g.meta.get("kind") == "discrete" and g.meta.get("split", "test") == split]
+            if not mine:
+                continue
+            a = S.classify(mine, cfg)
+            b = S.classify(mouse_grain(PhysimEnv(tk, split=split), mine), cfg)
+            if len(a.game) != len(b.game):
+                raise RuntimeError("mouse_grain changed the periods")
+            entry = out.setdefault(tk, dict(games=0, periods=0, primary=0.0, strict=0.0))
+            n = len(a.game)
+            entry["games"] += len(mine)
+            entry["periods"] += n
+            entry["primary"] += float((a.primary == b.primary).sum())
+            entry["strict"] += float((a.label == b.label).sum())
+            ev = entry.setdefault("events", {c: 0.0 for c in S.PREDICATES})
+            for j, c in enumerate(S.PREDICATES):
+                ev[c] += float((a.flags[:, j] == b.flags[:, j]).sum())
+    for e in out.values():
+        n = max(e["periods"], 1)
+        e["primary"] = round(e["primary"] / n, 4)
+        e["strict"] = round(e["strict"] / n, 4)
+        e["events"] = {c: round(v / n, 4) for c, v in e["events"].items()}
+    return out
+
+
 # --- report ---------------------------------------------------------------------------------
 
 
@@ -316,9 +355,10 @@ def _pct(x) -> str:
     return f"{100 * x:.0f}"
 
 
-def markdown(result: dict, command: str = "") -> str:
-    """The analysis as markdown tables."""
-    L = ["# Strategies as measurements", ""]
+def markdown(result: dict, command: str = "", level: int = 1) -> str:
+    """The analysis as markdown tables (headings from ``level``)."""
+    H = "#" * level
+    L = [f"{H} Strategies as measurements", ""]
     if command:
         L += [f"`{command}`", ""]
     L += [f"{result['games']} games, {result['periods']} control periods. Shares are of control "
@@ -328,7 +368,7 @@ def markdown(result: dict, command: str = "") -> str:
           "period by period). TV: total variation distance to the people's shares.", ""]
     letters = " | ".join(S.LETTERS)
     for tk, goal in (("mass", "mass"), ("force", "force")):
-        L += [f"## {tk.capitalize()} goal", "",
+        L += [f"{H}# {tk.capitalize()} goal", "",
               f"| policy | games | periods / game | {letters} | TV | TV strict | watching |",
               "|---|---|---|" + "---|" * len(S.CODES) + "---|---|---|"]
         h = result["human"].get(goal)
@@ -361,7 +401,20 @@ def markdown(result: dict, command: str = "") -> str:
                     L.append(f"| {name} | {v['seconds']:.1f} | {v['target_bits_per_s']:.3f} | "
                              f"{v['mismatched_bits_per_s']:.3f} |")
         L.append("")
-    L += ["## Mass goal against force goal (permutation test over games)", "",
+    ga = result.get("grain_agreement")
+    if ga:
+        L += [f"{H}# The same discrete games at the mouse grain", "",
+              "Each discrete game replayed with the cursor moving at a constant velocity per "
+              "10-frame window to the same points (the held pucks as played): the share of "
+              "periods whose label is the same.", "",
+              "| task | games | periods | primary | strict | " + " | ".join(S.LETTERS[:7]) + " |",
+              "|---|---|---|---|---|" + "---|" * 7]
+        for tk, e in ga.items():
+            L.append(f"| {tk} | {e['games']} | {e['periods']} | {e['primary']:.2f} | "
+                     f"{e['strict']:.2f} | " + " | ".join(f"{e['events'][c]:.2f}"
+                                                       for c in S.PREDICATES) + " |")
+        L.append("")
+    L += [f"{H}# Mass goal against force goal (permutation test over games)", "",
           "Per game: the share of its periods whose primary label is launching, knocking, "
           "throwing or shaking (the paper's mass strategies), and encroaching.", "",
           "| policy | mass strategies: mass | force | p | verdict | encroaching: mass | force "
@@ -371,7 +424,7 @@ def markdown(result: dict, command: str = "") -> str:
         a, b = c["mass_strategies_more_on_mass"][pl], c["encroach_more_on_force"][pl]
         L.append(f"| {pl} | {a['mass']:.3f} | {a['force']:.3f} | {a['p']:.3g} | {a['verdict']} | "
                  f"{b['mass']:.3f} | {b['force']:.3f} | {b['p']:.3g} | {b['verdict']} |")
-    L += ["", "## The paper's claims", ""]
+    L += ["", f"{H}# The paper's claims", ""]
     for tk in ("mass", "force"):
         ci = c["closest_to_people"].get(tk)
         mi = c["most_informative"].get(tk)
@@ -530,6 +583,48 @@ def gallery(logs, cfg: S.StrategyConfig, n: int, out: Path, seed: int = 0,
     return written
 
 
+# --- the reproduction's stage ----------------------------------------------------------
+
+
+def reproduce_stage(out: Path, grain: bool = True, permutations: int = 10000) -> Optional[dict]:
+    """The strategy stage of ``experiments.reproduce``: classify the test games of every
+    policy in ``out`` (``runs/*/seed_*``, their ``search/``, ``baselines/<task>_{random,eig}``;
+    a games.npz missing beside an eval.jsonl, from an earlier version, is written from it
+    first) and write ``out/strategies/`` (strategies.json, .md, .png, distributions.png).
+    Returns the result without its per-seed blocks (for stats.json), or None without games."""
+    from experiments import gamelogs, runs
+
+    out = Path(out)
+    dirs = sorted(out.glob("runs/*/seed_*")) + sorted(out.glob("runs/*/seed_*/search")) + \
+        sorted(d for d in out.glob("baselines/*/seed_*") if "_random_train" not in str(d))
+    dirs = [d for d in dirs if (d / "eval.jsonl").exists()]
+    for d in dirs:
+        if not (d / gamelogs.GAMES_FILE).exists():
+            if d.parent.parent.name == "baselines":  # baselines/<task>_<policy>/seed_<s>
+                task, player = d.parent.name.split("_", 1)
+                gamelogs.main([str(d), "--task", task, "--player", player])
+            else:  # a run (its config.json names the task and the model)
+                gamelogs.main([str(d)])
+    files = [d / gamelogs.GAMES_FILE for d in dirs if (d / gamelogs.GAMES_FILE).exists()]
+    if not files:
+        return None
+    logs = [g for f in files for g in load_logs(f)]
+    cfg = S.StrategyConfig()
+    result = analyse(logs, cfg, permutations)
+    if grain:
+        result["grain_agreement"] = grain_agreement(logs, cfg)
+    folder = out / "strategies"
+    folder.mkdir(parents=True, exist_ok=True)
+    result["distributions"] = distributions(logs, cfg, folder / "distributions.png")
+    figure(result, folder / "strategies.png")
+    runs.atomic_write_text(folder / "strategies.json", json.dumps(result, indent=1) + "\n")
+    runs.atomic_write_text(folder / "strategies.md", markdown(result))
+    return {k: ({pl: {t: {f: v for f, v in b.items() if f != "seeds"} if isinstance(b, dict)
+                          and "seeds" in b else b for t, b in e.items()}
+                 for pl, e in v.items()} if k == "policies" else v)
+            for k, v in result.items() if k != "distributions"}
+
+
 # --- command line ---------------------------------------------------------------------------
 
 
@@ -543,6 +638,8 @@ def main(argv=None) -> int:
     ap.add_argument("--games", type=int, default=1000, help="with --benchmark")
     ap.add_argument("--permutations", type=int, default=10000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-grain", action="store_true",
+                    help="skip replaying the discrete games at the mouse grain")
     args = ap.parse_args(argv)
     from experiments import runs
 
@@ -574,6 +671,8 @@ def main(argv=None) -> int:
         print(json.dumps(dict(gallery=str(out / "gallery"), gifs=len(files))))
         return 0
     result = analyse(logs, cfg, args.permutations)
+    if not args.no_grain:
+        result["grain_agreement"] = grain_agreement(logs, cfg)
     command = "python -m experiments.strategies " + " ".join(argv if argv is not None
                                                                else sys.argv[1:])
     result["command"] = command
