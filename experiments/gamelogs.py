@@ -232,49 +232,46 @@ def mouse_logs(env, games: dict, conditions, player: str, meta: Optional[dict] =
                  dict(meta or {}), games.get("solved"))
 
 
-def mouse_grain(env, logs, window: int = 10) -> list:
-    """The discrete games ``logs`` (of ``env``, a PhysimEnv) replayed at the mouse task's
-    grain: in each 10-frame window the cursor moves at a constant velocity
-    (``physim.mouse.window_path``) to the point where the discrete path is at the window's
-    end, holding the discrete game's puck (a discrete action grabs its puck wherever the
-    cursor is, which MouseEnv's button does not, so the held puck is kept as it was). The
-    same start, passive window and physics; the logs' other fields are kept."""
+def regrain(logs, window: int = 10, cfg: WorldConfig = WorldConfig()) -> tuple[list, list]:
+    """Two replays of games ``logs`` from their start states (frame 0, fresh), with their own
+    held pucks: (as logged: the cursor frame by frame; at the mouse task's grain: in each
+    ``window``-frame window, counted from frame 0, the cursor moves at a constant velocity
+    (``physim.mouse.window_path``) to where the logged cursor is at the window's end). A
+    discrete action grabs its puck wherever the cursor is, which MouseEnv's button does not,
+    so the held pucks are kept as logged. NaN cursor points (nothing held) count as (0, 0),
+    the discrete task's start cursor. ``cfg``: the physics (physim's world by default). The
+    logs' other fields are kept."""
     from physim.mouse import window_path
 
     logs = list(logs)
     if not logs:
-        raise ValueError("mouse_grain: no games")
-    steps = [(g.n_frames - 1 - PASSIVE_FRAMES) for g in logs]
-    if any(s % window for s in steps):
-        raise ValueError(f"mouse_grain: the games' control frames must be whole {window}-frame "
-                         "windows")
-    t = max(steps)
+        raise ValueError("regrain: no games")
+    n = np.array([g.n_frames - 1 for g in logs])                    # steps per game
+    t = int(-(-n.max() // window) * window)
     g_count = len(logs)
     held = np.zeros((g_count, t), np.int32)
-    ends = np.zeros((g_count, t // window, 2), np.float32)
-    for i, g in enumerate(logs):
-        held[i, :steps[i]] = g.held[PASSIVE_FRAMES:PASSIVE_FRAMES + steps[i]]
-        c = g.cursor[PASSIVE_FRAMES:PASSIVE_FRAMES + steps[i]].reshape(-1, window, 2)[:, -1]
-        ends[i, :len(c)] = c
-        ends[i, len(c):] = c[-1] if len(c) else 0.0
-    start = np.zeros((g_count, 1, 2), np.float32)  # the discrete task's start cursor
-    prev = np.concatenate([start, ends[:, :-1]], 1)
-    cursor = np.asarray(window_path(jnp.asarray(prev), jnp.asarray((ends - prev) / window),
+    cursor = np.zeros((g_count, t, 2), np.float32)
+    for i, g in enumerate(logs):  # host-side packing of each game's rows
+        held[i, :n[i]] = g.held[:n[i]]
+        cursor[i, :n[i]] = np.nan_to_num(g.cursor[:n[i]])
+        cursor[i, n[i]:] = cursor[i, n[i] - 1] if n[i] else 0.0
+    ends = cursor.reshape(g_count, t // window, window, 2)[:, :, -1]
+    prev = np.concatenate([np.zeros((g_count, 1, 2), np.float32), ends[:, :-1]], 1)
+    coarse = np.asarray(window_path(jnp.asarray(prev), jnp.asarray((ends - prev) / window),
                                     window)).reshape(g_count, t, 2)
-    index = np.array([g.condition for g in logs])
-    pos0, vel0, world = _passive(env, index)
+    pos0 = np.stack([g.pos[0] for g in logs])
+    vel0 = np.stack([g.vel[0] for g in logs])
     masses = np.stack([g.masses for g in logs])
     forces = np.stack([g.forces for g in logs])
-    pos, vel = replay(env.cfg_world, world, masses, forces, held, cursor)
-    pos, vel = np.concatenate([pos0, pos], 1), np.concatenate([vel0, vel], 1)
     out = []
-    for i, g in enumerate(logs):
-        n = g.n_frames
-        c = g.cursor.copy()
-        c[PASSIVE_FRAMES:n - 1] = cursor[i, :n - 1 - PASSIVE_FRAMES]
-        out.append(dataclasses.replace(g, pos=pos[i, :n], vel=vel[i, :n], cursor=c,
-                                       meta=dict(g.meta, grain="mouse")))
-    return out
+    for path in (cursor, coarse):
+        pos, vel = simulate(cfg, pos0, vel0, masses, forces, held, path)
+        full = np.concatenate([path, path[:, -1:]], 1)
+        out.append([dataclasses.replace(
+            g, pos=pos[i, :g.n_frames], vel=vel[i, :g.n_frames],
+            cursor=np.where(np.isnan(g.cursor), np.nan, full[i, :g.n_frames]))
+            for i, g in enumerate(logs)])
+    return out[0], out[1]
 
 
 def games_from_rows(rows: Sequence[dict], mouse: bool) -> tuple[dict, np.ndarray]:

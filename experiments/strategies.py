@@ -314,37 +314,27 @@ def claims(result: dict, alpha: float = 0.05) -> dict:
 
 def grain_agreement(logs, cfg: S.StrategyConfig = S.StrategyConfig()) -> dict:
     """Per task: how often a discrete game's periods get the same labels when the game is
-    replayed at the mouse task's grain (:func:`experiments.gamelogs.mouse_grain`: the same held
-    pucks, the cursor moving at a constant velocity per 10-frame window to the same points).
-    Only the discrete games of the "paper" world."""
-    from experiments.gamelogs import mouse_grain
-    from physim.env import PhysimEnv
+    replayed at the mouse task's grain (:func:`experiments.gamelogs.regrain`: the same start
+    and held pucks, the cursor moving at a constant velocity per 10-frame window to the same
+    points) as when it is replayed as played. The discrete games of the "paper" world."""
+    from experiments.gamelogs import regrain
 
     out = {}
     for tk in ("mass", "force"):
-        for split in ("test", "train"):
-            mine = [g for g in logs if g.task == tk and g.world == "paper"
-                    and g.meta.get("kind") == "discrete" and g.meta.get("split", "test") == split]
-            if not mine:
-                continue
-            a = S.classify(mine, cfg)
-            b = S.classify(mouse_grain(PhysimEnv(tk, split=split), mine), cfg)
-            if len(a.game) != len(b.game):
-                raise RuntimeError("mouse_grain changed the periods")
-            entry = out.setdefault(tk, dict(games=0, periods=0, primary=0.0, strict=0.0))
-            n = len(a.game)
-            entry["games"] += len(mine)
-            entry["periods"] += n
-            entry["primary"] += float((a.primary == b.primary).sum())
-            entry["strict"] += float((a.label == b.label).sum())
-            ev = entry.setdefault("events", {c: 0.0 for c in S.PREDICATES})
-            for j, c in enumerate(S.PREDICATES):
-                ev[c] += float((a.flags[:, j] == b.flags[:, j]).sum())
-    for e in out.values():
-        n = max(e["periods"], 1)
-        e["primary"] = round(e["primary"] / n, 4)
-        e["strict"] = round(e["strict"] / n, 4)
-        e["events"] = {c: round(v / n, 4) for c, v in e["events"].items()}
+        mine = [g for g in logs if g.task == tk and g.world == "paper"
+                and g.meta.get("kind") == "discrete"]
+        if not mine:
+            continue
+        same, coarse = regrain(mine)
+        a, b = S.classify(same, cfg), S.classify(coarse, cfg)
+        if len(a.game) != len(b.game):
+            raise RuntimeError("regrain changed the periods")
+        n = max(len(a.game), 1)
+        out[tk] = dict(games=len(mine), periods=int(len(a.game)),
+                       primary=round(float((a.primary == b.primary).mean()), 4) if len(a.game) else None,
+                       strict=round(float((a.label == b.label).mean()), 4) if len(a.game) else None,
+                       events={c: round(float((a.flags[:, j] == b.flags[:, j]).sum() / n), 4)
+                               for j, c in enumerate(S.PREDICATES)})
     return out
 
 
@@ -588,24 +578,18 @@ def gallery(logs, cfg: S.StrategyConfig, n: int, out: Path, seed: int = 0,
 
 def reproduce_stage(out: Path, grain: bool = True, permutations: int = 10000) -> Optional[dict]:
     """The strategy stage of ``experiments.reproduce``: classify the test games of every
-    policy in ``out`` (``runs/*/seed_*``, their ``search/``, ``baselines/<task>_{random,eig}``;
-    a games.npz missing beside an eval.jsonl, from an earlier version, is written from it
-    first) and write ``out/strategies/`` (strategies.json, .md, .png, distributions.png).
-    Returns the result without its per-seed blocks (for stats.json), or None without games."""
-    from experiments import gamelogs, runs
+    policy in ``out`` (the ``games.npz`` beside each eval.jsonl of ``runs/*/seed_*``, their
+    ``search/``, ``baselines/<task>_{random,eig}``; runs evaluated before evaluate wrote
+    them have none: ``python -m experiments.gamelogs DIR`` writes it) and write
+    ``out/strategies/`` (strategies.json, .md, .png, distributions.png). Returns the result
+    without its per-seed blocks (for stats.json), or None where there are no games."""
+    from experiments import runs
+    from experiments.gamelogs import GAMES_FILE
 
     out = Path(out)
     dirs = sorted(out.glob("runs/*/seed_*")) + sorted(out.glob("runs/*/seed_*/search")) + \
         sorted(d for d in out.glob("baselines/*/seed_*") if "_random_train" not in str(d))
-    dirs = [d for d in dirs if (d / "eval.jsonl").exists()]
-    for d in dirs:
-        if not (d / gamelogs.GAMES_FILE).exists():
-            if d.parent.parent.name == "baselines":  # baselines/<task>_<policy>/seed_<s>
-                task, player = d.parent.name.split("_", 1)
-                gamelogs.main([str(d), "--task", task, "--player", player])
-            else:  # a run (its config.json names the task and the model)
-                gamelogs.main([str(d)])
-    files = [d / gamelogs.GAMES_FILE for d in dirs if (d / gamelogs.GAMES_FILE).exists()]
+    files = [d / GAMES_FILE for d in dirs if (d / GAMES_FILE).exists()]
     if not files:
         return None
     logs = [g for f in files for g in load_logs(f)]

@@ -177,3 +177,17 @@ def test_human_shares_from_the_coders_file():
     assert h["force"]["periods"] == 903 and h["mass"]["periods"] == 1415
     assert round(h["force"]["shares"]["encroaching"], 2) == 0.58
     assert round(h["mass"]["shares"]["throwing"], 2) == 0.23
+
+
+def test_regrain_replays_as_logged_and_at_the_mouse_grain(games):
+    """experiments.gamelogs.regrain: the replay as logged is the game itself; the synthetic
+    drags move at constant velocities, so at the mouse grain they keep their labels."""
+    from experiments.gamelogs import regrain
+
+    logs = [games[n] for n in ("throw", "launch", "shake")]
+    same, coarse = regrain(logs)
+    for a, b in zip(logs, same):
+        np.testing.assert_array_equal(a.pos, b.pos)
+    pa, pb = S.classify(same), S.classify(coarse)
+    np.testing.assert_array_equal(pa.label, pb.label)
+    assert [S.CODES[x] for x in pa.label] == ["throwing", "launching", "shaking"]
