@@ -34,11 +34,11 @@ from dataclasses import dataclass
 
 import jax.numpy as jnp
 import numpy as np
-from jax.nn import logsumexp
 
 from physim.conditions import ConditionSet, make_condition_set
 from physim.hypotheses import (N_FORCE_CODES, N_PUCKS, HypothesisSpace, code_from_forces,
                                forces_from_code)
+from physim.observer import marginals
 from physim.physics.config import WorldConfig
 
 NAME = "bramley2018"
@@ -67,7 +67,8 @@ def space() -> HypothesisSpace:
     """The 2,187 hypotheses: 3 mass vectors ([3, 4], in ``MASS_ANSWERS`` order) x 729 force
     matrices ([729, 4, 4], force codes 0..728)."""
     return HypothesisSpace(masses=np.array(MASS_VECTORS, np.float32),
-                           forces=forces_from_code(np.arange(N_FORCE_CODES)))
+                           forces=forces_from_code(np.arange(N_FORCE_CODES)),
+                           force_classes=len(FORCE_ANSWERS))
 
 
 def force_matrix(lf) -> np.ndarray:
@@ -102,11 +103,11 @@ def question_marginals(log_posterior):
     """(log P(heavier) [..., 3] in MASS_ANSWERS order, log P(A-B force) [..., 3] in
     FORCE_ANSWERS order) of a normalised log posterior [..., 2187] over :func:`space`.
 
-    Works on numpy and jax arrays alike.
+    These are the observer's mass and force marginals on this space (its ``force_classes``
+    is 3). Works on numpy and jax arrays alike.
     """
-    lp = jnp.asarray(log_posterior)
-    grid = lp.reshape(lp.shape[:-1] + (len(MASS_VECTORS), 3, _AB_GROUP))
-    return logsumexp(grid, axis=(-2, -1)), logsumexp(grid, axis=(-3, -1))
+    return marginals(jnp.asarray(log_posterior), len(MASS_VECTORS), N_FORCE_CODES,
+                     len(FORCE_ANSWERS))
 
 
 @dataclass(frozen=True, eq=False)
@@ -270,3 +271,29 @@ def write_truths(csv_path, logs) -> None:
         w.writerow(header)
         w.writerows(rows)
     os.replace(tmp, csv_path)
+
+
+# --- environments --------------------------------------------------------------------------
+
+N_ACTIONS = (N_FRAMES - 40) // 40
+"""Discrete actions of 40 frames that fill a trial after the 40-frame passive window (44)."""
+N_WINDOWS = (N_FRAMES - 40) // 10
+"""Mouse windows of 10 frames that fill a trial after the passive window (176)."""
+
+
+def make_env(target: str, split: str = "test", kind: str = "discrete",
+             observation: str = "frames"):
+    """The task as a physim environment: ``physim.env.PhysimEnv`` (kind "discrete") or
+    ``physim.mouse.MouseEnv`` (kind "mouse") in :data:`WORLD`, on :func:`space` and the
+    split's start states. target "mass" asks which puck is heavier, "force" how A and B
+    relate (the force marginal is over the three A-B answers). The environments' own episode
+    budget (24 actions, 96 windows) sets ``done``; a 30-s trial is :data:`N_ACTIONS` actions or
+    :data:`N_WINDOWS` windows, which ``experiments.human_benchmark`` plays past ``done``."""
+    from physim.env import PhysimEnv
+    from physim.mouse import MouseEnv
+
+    kinds = {"discrete": PhysimEnv, "mouse": MouseEnv}
+    if kind not in kinds:
+        raise ValueError(f"unknown kind {kind!r}: expected one of {sorted(kinds)}")
+    return kinds[kind](target, cfg_world=WORLD, space=space(),
+                       conditions=conditions(split).conditions, observation=observation)

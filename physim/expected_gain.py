@@ -77,12 +77,12 @@ def truth_log_likelihoods(cfg_obs: O.ObserverConfig, speed, direction, alive, tr
 
 
 def truth_gains(log_prior, truth_log_lik, n_masses: int, n_forces: int, mass_entropy,
-                force_entropy):
+                force_entropy, force_classes: int = 0):
     """(mass gain [..., K], force gain [..., K]), bits: under each truth, the drop of each
     marginal's entropy that the observer's update would give; from log_prior [..., H],
     truth_log_lik [..., K, H] and the entropies before the action [...]."""
     post = O.update_posterior(log_prior[..., None, :], truth_log_lik)    # [..., K, H]
-    log_mass, log_force = O.marginals(post, n_masses, n_forces)
+    log_mass, log_force = O.marginals(post, n_masses, n_forces, force_classes)
     return (mass_entropy[..., None] - O.entropy_bits(log_mass),
             force_entropy[..., None] - O.entropy_bits(log_force))
 
@@ -108,13 +108,14 @@ def observe_action_expected(cfg_world, cfg_obs: O.ObserverConfig, space, obs_sta
     final, observation, log_lik, alive, speed, direction = O.simulate_log_likelihood(
         cfg_world, cfg_obs, world_state, true_masses, true_forces, obj, path, space.masses,
         space.forces, obs_state.log_posterior, features=True)
-    new_state, info = O._belief_step(space.n_masses, space.n_forces, obs_state, log_lik)
+    new_state, info = O._belief_step(space.n_masses, space.n_forces, obs_state, log_lik,
+                                     space.force_classes)
     info["observation"] = observation
     truths = sample_truths(key, obs_state.log_posterior, n_truths)
     t_lik = truth_log_likelihoods(cfg_obs, speed, direction, alive, truths)
     g_mass, g_force = truth_gains(obs_state.log_posterior, t_lik, space.n_masses,
                                   space.n_forces, obs_state.mass_entropy,
-                                  obs_state.force_entropy)
+                                  obs_state.force_entropy, space.force_classes)
     info.update(expected_reward_mass=jnp.mean(g_mass, -1),
                 expected_reward_force=jnp.mean(g_force, -1), truths=truths)
     return new_state, final, info

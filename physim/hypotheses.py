@@ -101,6 +101,10 @@ class HypothesisSpace:
     Fields (host-side numpy, stored as read-only float32):
       masses: [M, 4] kg.
       forces: [F, 4, 4], symmetric with zero diagonal.
+      force_classes: C, the answers of the force question; 0 (default) means one per force
+        matrix (C = F). With C > 0 the force matrices fall into C contiguous classes of F / C
+        (class of force index f = f // (F / C)), and the force marginal is over the classes
+        (e.g. the A-B force of physim.bramley: repel, none, attract).
 
     Not hashable by value and not comparable with ``==`` (it holds arrays): pass
     ``jnp.asarray(space.flat_masses())`` and friends into jitted code, not the space itself.
@@ -108,6 +112,7 @@ class HypothesisSpace:
 
     masses: np.ndarray
     forces: np.ndarray
+    force_classes: int = 0
 
     def __post_init__(self):
         masses = np.array(self.masses, dtype=np.float32)
@@ -116,6 +121,12 @@ class HypothesisSpace:
             raise ValueError(f"masses must have shape [M, 4] with M >= 1, got {masses.shape}")
         if forces.ndim != 3 or forces.shape[1:] != (N_PUCKS, N_PUCKS) or forces.shape[0] == 0:
             raise ValueError(f"forces must have shape [F, 4, 4] with F >= 1, got {forces.shape}")
+        c = self.force_classes
+        if isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 0 or (
+                c and forces.shape[0] % c):
+            raise ValueError(f"force_classes must be 0 or a divisor of F = {forces.shape[0]}, "
+                             f"got {c!r}")
+        object.__setattr__(self, "force_classes", int(c))
         masses.setflags(write=False)
         forces.setflags(write=False)
         object.__setattr__(self, "masses", masses)
@@ -135,6 +146,11 @@ class HypothesisSpace:
     def size(self) -> int:
         """H = M * F."""
         return self.n_masses * self.n_forces
+
+    @property
+    def n_force_classes(self) -> int:
+        """C: the size of the force marginal (F unless force_classes groups the matrices)."""
+        return self.force_classes or self.n_forces
 
     @property
     def mass_codes(self) -> np.ndarray:

@@ -166,13 +166,15 @@ class SpaceArrays:
     """A HypothesisSpace as device arrays (a pytree; M and F are static).
 
     masses: float32 [H, 4] (row h = space.masses[h // F]); forces: float32 [H, 4, 4]
-    (row h = space.forces[h % F]); n_masses = M, n_forces = F, H = M * F.
+    (row h = space.forces[h % F]); n_masses = M, n_forces = F, H = M * F; force_classes:
+    as HypothesisSpace.force_classes (0: the force marginal is over the F matrices).
     """
 
     masses: jax.Array
     forces: jax.Array
     n_masses: int = struct.field(pytree_node=False)
     n_forces: int = struct.field(pytree_node=False)
+    force_classes: int = struct.field(pytree_node=False, default=0)
 
     @property
     def size(self) -> int:
@@ -205,7 +207,8 @@ def space_arrays(space: Union[HypothesisSpace, SpaceArrays]) -> SpaceArrays:
                          f"got {type(space).__name__}")
     return SpaceArrays(masses=jnp.asarray(space.flat_masses(), jnp.float32),
                        forces=jnp.asarray(space.flat_forces(), jnp.float32),
-                       n_masses=space.n_masses, n_forces=space.n_forces)
+                       n_masses=space.n_masses, n_forces=space.n_forces,
+                       force_classes=space.force_classes)
 
 
 def init_observer(space: Union[HypothesisSpace, SpaceArrays], batch_shape=()) -> ObserverState:
@@ -214,7 +217,8 @@ def init_observer(space: Union[HypothesisSpace, SpaceArrays], batch_shape=()) ->
     batch_shape = tuple(batch_shape)
     h = arrays.size
     lp = jnp.full(batch_shape + (h,), -math.log(h), jnp.float32)
-    return _summarise(lp, arrays.n_masses, arrays.n_forces, jnp.zeros(batch_shape, jnp.int32))
+    return _summarise(lp, arrays.n_masses, arrays.n_forces, jnp.zeros(batch_shape, jnp.int32),
+                      arrays.force_classes)
 
 
 def belief_from_log_posterior(log_posterior, space: Union[HypothesisSpace, SpaceArrays]
@@ -227,7 +231,8 @@ def belief_from_log_posterior(log_posterior, space: Union[HypothesisSpace, Space
     if lp.shape[-1:] != (arrays.size,):
         raise ValueError(f"log_posterior must end in the space's {arrays.size} hypotheses, "
                          f"got shape {lp.shape}")
-    return _summarise(lp, arrays.n_masses, arrays.n_forces, jnp.zeros(lp.shape[:-1], jnp.int32))
+    return _summarise(lp, arrays.n_masses, arrays.n_forces, jnp.zeros(lp.shape[:-1], jnp.int32),
+                      arrays.force_classes)
 
 
 # --- features ----------------------------------------------------------------------------
@@ -646,35 +651,50 @@ def entropy_bits(log_p, axis=-1):
     return -jnp.sum(jnp.where(p > 0, p * log_p, 0.0), axis=axis) / jnp.float32(LN2)
 
 
-def marginals(log_posterior, n_masses: int, n_forces: int):
+def marginals(log_posterior, n_masses: int, n_forces: int, force_classes: int = 0):
     """(log mass marginal [..., M], log force marginal [..., F]) of a log posterior [..., M * F].
 
-    Each is renormalised (log-softmax), so it is a distribution to float precision.
+    With ``force_classes`` = C > 0 the force marginal is over C contiguous classes of force
+    matrices instead, [..., C] (see ``HypothesisSpace.force_classes``). Each is renormalised
+    (log-softmax), so it is a distribution to float precision.
     """
+    if force_classes and force_classes != n_forces:
+        grid = log_posterior.reshape(log_posterior.shape[:-1] + (
+            n_masses, force_classes, n_forces // force_classes))
+        log_mass = jax.nn.log_softmax(jax.nn.logsumexp(grid, axis=(-2, -1)), axis=-1)
+        log_force = jax.nn.log_softmax(jax.nn.logsumexp(grid, axis=(-3, -1)), axis=-1)
+        return log_mass, log_force
     grid = log_posterior.reshape(log_posterior.shape[:-1] + (n_masses, n_forces))
     log_mass = jax.nn.log_softmax(jax.nn.logsumexp(grid, axis=-1), axis=-1)
     log_force = jax.nn.log_softmax(jax.nn.logsumexp(grid, axis=-2), axis=-1)
     return log_mass, log_force
 
 
-def _summarise(log_posterior, n_masses, n_forces, n_updates) -> ObserverState:
-    log_mass, log_force = marginals(log_posterior, n_masses, n_forces)
+def space_marginals(log_posterior, space: Union[HypothesisSpace, SpaceArrays]):
+    """:func:`marginals` with the sizes and force classes of ``space``."""
+    return marginals(log_posterior, space.n_masses, space.n_forces, space.force_classes)
+
+
+def _summarise(log_posterior, n_masses, n_forces, n_updates, force_classes=0) -> ObserverState:
+    log_mass, log_force = marginals(log_posterior, n_masses, n_forces, force_classes)
     return ObserverState(log_posterior=log_posterior, mass_entropy=entropy_bits(log_mass),
                          force_entropy=entropy_bits(log_force), n_updates=n_updates)
 
 
-def posterior_summary(obs_state: ObserverState, n_masses: int, n_forces: int) -> dict:
-    """posterior [..., H], log marginals [..., M] / [..., F] and their entropies (bits)."""
-    log_mass, log_force = marginals(obs_state.log_posterior, n_masses, n_forces)
+def posterior_summary(obs_state: ObserverState, n_masses: int, n_forces: int,
+                      force_classes: int = 0) -> dict:
+    """posterior [..., H], log marginals [..., M] / [..., F] (or [..., C] with
+    ``force_classes``) and their entropies (bits)."""
+    log_mass, log_force = marginals(obs_state.log_posterior, n_masses, n_forces, force_classes)
     return dict(posterior=jnp.exp(obs_state.log_posterior), log_mass_marginal=log_mass,
                 log_force_marginal=log_force, mass_entropy=entropy_bits(log_mass),
                 force_entropy=entropy_bits(log_force))
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1))
-def _belief_step(n_masses: int, n_forces: int, obs_state, log_lik):
+@functools.partial(jax.jit, static_argnums=(0, 1, 4))
+def _belief_step(n_masses: int, n_forces: int, obs_state, log_lik, force_classes: int = 0):
     new = _summarise(update_posterior(obs_state.log_posterior, log_lik), n_masses, n_forces,
-                     obs_state.n_updates + 1)
+                     obs_state.n_updates + 1, force_classes)
     info = dict(
         log_likelihood=log_lik,
         mass_entropy=new.mass_entropy,
@@ -729,7 +749,8 @@ def observe_action(cfg_world: WorldConfig, cfg_obs: ObserverConfig, space: Space
     final, observation, log_lik = simulate_log_likelihood(
         cfg_world, cfg_obs, world_state, true_masses, true_forces, obj, path, space.masses,
         space.forces, obs_state.log_posterior, active=active)
-    new_state, info = _belief_step(space.n_masses, space.n_forces, obs_state, log_lik)
+    new_state, info = _belief_step(space.n_masses, space.n_forces, obs_state, log_lik,
+                                   space.force_classes)
     info["observation"] = observation
     return new_state, final, info
 
@@ -769,7 +790,9 @@ def target_rewards(info: dict, target: str):
 
 
 def initial_entropy(space: Union[HypothesisSpace, SpaceArrays], target: str) -> float:
-    """Entropy of the uniform prior's target marginal, bits: log2(M) or log2(F)."""
+    """Entropy of the uniform prior's target marginal, bits: log2(M), or log2(F) (log2(C) with
+    force classes)."""
     check_target(target)
     arrays = space_arrays(space)
-    return math.log2(arrays.n_masses if target == "mass" else arrays.n_forces)
+    n_force = arrays.force_classes or arrays.n_forces
+    return math.log2(arrays.n_masses if target == "mass" else n_force)

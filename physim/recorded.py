@@ -15,8 +15,9 @@ warm-start impulses, so each window's worlds start fresh (zero impulses), as a n
 world would.
 
 The posterior starts uniform and multiplies in each window's likelihood: after w windows it
-is the log-softmax of the summed log-likelihoods of windows 1..w. No pruning: the record need not come from physim's stepper, so the truth need
-not score exactly 0 (see "Pruning" in ``physim.observer``).
+is the log-softmax of the summed log-likelihoods of windows 1..w. No pruning: the record need
+not come from physim's stepper, so the truth need not score exactly 0 (see "Pruning" in
+``physim.observer``).
 
 Public API: :func:`window_log_likelihoods` (jitted; batched over windows and hypotheses) and
 :func:`score_log` (a GameLog in, a :class:`RecordedScore` out).
@@ -131,8 +132,9 @@ class RecordedScore:
     truth: int
 
     def mass_force_marginals(self, space: HypothesisSpace):
-        """(log mass marginal [W + 1, M], log force marginal [W + 1, F])."""
-        lm, lf = O.marginals(jnp.asarray(self.log_posterior), space.n_masses, space.n_forces)
+        """(log mass marginal [W + 1, M], log force marginal [W + 1, F], or [W + 1, C] with
+        force classes)."""
+        lm, lf = O.space_marginals(jnp.asarray(self.log_posterior), space)
         return np.asarray(lm), np.asarray(lf)
 
 

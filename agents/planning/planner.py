@@ -206,7 +206,7 @@ def _pair_gains(cfg_world, cfg_obs, space: O.SpaceArrays, target, belief, world,
         cfg_world, cfg_obs, world, true_m, true_f, obj[:, None], path[:, None],
         space.masses, space.forces, belief.log_posterior)  # [C, K, H]
     new_lp = O.update_posterior(belief.log_posterior, log_lik)
-    log_mass, log_force = O.marginals(new_lp, space.n_masses, space.n_forces)
+    log_mass, log_force = O.space_marginals(new_lp, space)
     if isinstance(target, str):  # static: only the target's entropy
         after = O.entropy_bits(log_mass if target == "mass" else log_force)  # [C, K]
     else:

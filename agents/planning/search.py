@@ -77,7 +77,7 @@ class SearchConfig:
 
 
 def _target_entropy(log_p_full, space: O.SpaceArrays, force):
-    log_mass, log_force = O.marginals(log_p_full, space.n_masses, space.n_forces)
+    log_mass, log_force = O.space_marginals(log_p_full, space)
     return jnp.where(force, O.entropy_bits(log_force), O.entropy_bits(log_mass))
 
 
