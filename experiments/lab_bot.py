@@ -12,8 +12,9 @@ it through another puck and lets go, again and again. Answers are random valid o
 
 ``--pace realtime`` sends a chunk per 60 frames' worth of wall time (1 s), as a page does;
 ``--pace fast`` (default) sends them back to back. ``--trials K`` stops each bot after K trials.
-It prints the trials committed, the chunks sent and the p50 / p99 upload latency, and exits 1
-if any request failed.
+It prints the trials committed, the chunks sent, the p50 / p99 upload latency seen by the bots
+and the server's own time on each upload (its ``Server-Timing`` header), and exits 1 if any
+request failed.
 """
 
 from __future__ import annotations
@@ -123,6 +124,10 @@ def simulate(spec: dict, policy: Policy, cfg: physim.WorldConfig) -> np.ndarray:
     return np.asarray(rows)
 
 
+class Failed(Exception):
+    """A request the server refused, or that could not be sent after retries."""
+
+
 def random_answer(spec: dict, rng) -> dict:
     if spec["question"] == "ab":
         return {"choice": str(rng.choice(spec["choices"]))}
@@ -137,13 +142,26 @@ async def bot(url: str, i: int, args, stats: dict, transport=None) -> None:
     policy = Policy(args.policy, rng)
     async with httpx.AsyncClient(base_url=url, timeout=60, transport=transport) as client:
         async def call(method, path, **kw):
-            t0 = time.perf_counter()
-            r = await client.request(method, path, **kw)
+            """One request, retried on a broken connection (uploads and commits may be sent
+            again unchanged); a refusal is recorded and ends this bot."""
+            for attempt in range(5):
+                t0 = time.perf_counter()
+                try:
+                    r = await client.request(method, path, **kw)
+                    break
+                except httpx.TransportError as e:
+                    stats["retries"] += 1
+                    if attempt == 4:
+                        raise Failed(f"bot {i} {method} {path}: {e!r}") from None
+                    await asyncio.sleep(0.5 * (attempt + 1))
             dt = time.perf_counter() - t0
             if r.status_code >= 400:
-                stats["errors"].append(f"bot {i} {method} {path}: {r.status_code} {r.text[:200]}")
-                raise RuntimeError(r.text)
+                raise Failed(f"bot {i} {method} {path}: {r.status_code} {r.text[:200]}")
+            timing = r.headers.get("server-timing", "")
+            if timing.startswith("app;dur="):
+                stats["server"].append(float(timing[8:]) / 1000)
             return r.json(), dt
+
         try:
             study, _ = await call("GET", "/api/study")
             cfg = physim.WorldConfig(**study["world_config"])
@@ -162,6 +180,7 @@ async def bot(url: str, i: int, args, stats: dict, transport=None) -> None:
                     _, dt = await call("POST", f"/api/trials/{tr['id']}/frames", json=body,
                                        headers=auth)
                     stats["latency"].append(dt)
+                    stats["upload_server"].append(stats["server"][-1])
                     if args.pace == "realtime":
                         await asyncio.sleep(CHUNK / 60.0)
                 await call("POST", f"/api/trials/{tr['id']}/commit", headers=auth, json={
@@ -170,14 +189,14 @@ async def bot(url: str, i: int, args, stats: dict, transport=None) -> None:
                     "client": {"bot": args.policy}})
                 played += 1
                 stats["trials"] += 1
-        except (RuntimeError, httpx.HTTPError) as e:
-            if not stats["errors"] or "bot" not in stats["errors"][-1]:
-                stats["errors"].append(f"bot {i}: {e!r}")
+        except Failed as e:
+            stats["errors"].append(str(e))
 
 
 async def run(args, transport=None) -> dict:
     """All bots at once; ``transport``: an httpx transport (an in-process app in tests)."""
-    stats = {"trials": 0, "latency": [], "errors": []}
+    stats = {"trials": 0, "latency": [], "server": [], "upload_server": [], "errors": [],
+             "retries": 0}
     await asyncio.gather(*(bot(args.url.rstrip("/"), i, args, stats, transport)
                            for i in range(args.participants)))
     return stats
@@ -205,10 +224,15 @@ def main(argv=None) -> None:
     stats = asyncio.run(run(args))
     lat = np.asarray(stats["latency"]) * 1000
     print(f"{args.participants} bots ({args.policy}, {args.pace}): {stats['trials']} trials "
-          f"committed, {len(lat)} chunks in {time.time() - t0:.1f} s")
+          f"committed, {len(lat)} chunks in {time.time() - t0:.1f} s, {stats['retries']} "
+          f"requests sent again after a broken connection")
     if len(lat):
-        print(f"  upload latency p50 {np.median(lat):.1f} ms, p99 {np.quantile(lat, 0.99):.1f} "
-              f"ms, max {lat.max():.1f} ms")
+        print(f"  upload latency (request to response, at the bots) p50 {np.median(lat):.1f} ms, "
+              f"p99 {np.quantile(lat, 0.99):.1f} ms, max {lat.max():.1f} ms")
+    srv = np.asarray(stats["upload_server"]) * 1000
+    if len(srv):
+        print(f"  the server's own time on an upload (Server-Timing) p50 {np.median(srv):.1f} ms, "
+              f"p99 {np.quantile(srv, 0.99):.1f} ms")
     for e in stats["errors"][:10]:
         print("  error:", e, file=sys.stderr)
     if stats["errors"]:

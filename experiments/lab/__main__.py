@@ -25,6 +25,9 @@ def serve(argv) -> None:
                          f"default physim")
     ap.add_argument("--scores", default=None,
                     help="a score_humans output folder, for the replay page's observer curves")
+    ap.add_argument("--sync", choices=("normal", "full"), default="normal",
+                    help="SQLite durability: normal survives a killed server, full also a "
+                         "power cut, at a higher latency (default normal)")
     ap.add_argument("--researcher-token", default=os.environ.get("PHYSIM_LAB_TOKEN"),
                     help="the token of the export and admin routes (default: $PHYSIM_LAB_TOKEN, "
                          "else a fresh one, printed)")
@@ -42,14 +45,14 @@ def serve(argv) -> None:
 
     from experiments.lab.app import create_app
     app = create_app(args.db, study, args.researcher_token,
-                     Path(args.scores) if args.scores else None)
+                     Path(args.scores) if args.scores else None, args.sync)
     closed = app.state.store.close_open_trials()
     print(f"study {study.name!r} on {args.db} ({closed} interrupted trials marked incomplete)",
           file=sys.stderr)
     print(f"participants: http://{args.host}:{args.port}/   replay: "
           f"http://{args.host}:{args.port}/replay", file=sys.stderr)
     print(f"researcher token: {app.state.researcher_token}", file=sys.stderr, flush=True)
-    uvicorn.run(app, host=args.host, port=args.port, log_level="warning")
+    uvicorn.run(app, host=args.host, port=args.port, log_level="warning", timeout_keep_alive=30)
 
 
 def export(argv) -> None:

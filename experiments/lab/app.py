@@ -32,6 +32,7 @@ import hmac
 import json
 import math
 import secrets
+import time
 from pathlib import Path
 from typing import Optional
 
@@ -39,6 +40,7 @@ import numpy as np
 from fastapi import FastAPI, HTTPException, Request
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.concurrency import run_in_threadpool
 
 from experiments.lab import games
 from experiments.lab.store import N_COLUMNS, Conflict, NotFound, Store
@@ -149,16 +151,24 @@ def _small_json(v, key: str, limit: int = 200_000):
 
 
 def create_app(db_path, study: Study, researcher_token: Optional[str] = None,
-               scores_dir: Optional[Path] = None) -> FastAPI:
+               scores_dir: Optional[Path] = None, sync: str = "normal") -> FastAPI:
     """The app for one study on one database. researcher_token: None draws one
-    (``app.state.researcher_token``)."""
-    store = Store(db_path)
+    (``app.state.researcher_token``); sync: the store's durability (``store.Store``).
+    Every response carries ``Server-Timing: app;dur=<ms>``, the server's own time on it."""
+    store = Store(db_path, sync)
     store.put_study(study.name, study.public())
     token = researcher_token or secrets.token_urlsafe(24)
     app = FastAPI(title=f"physim lab: {study.name}", docs_url=None, redoc_url=None)
     app.state.store, app.state.study, app.state.researcher_token = store, study, token
     public = study.public()
     cfg = public["world_config"]
+
+    @app.middleware("http")
+    async def timing(request: Request, call_next):
+        t0 = time.perf_counter()
+        response = await call_next(request)
+        response.headers["Server-Timing"] = f"app;dur={(time.perf_counter() - t0) * 1000:.2f}"
+        return response
 
     @app.exception_handler(NotFound)
     async def _nf(request, exc):
@@ -208,6 +218,9 @@ def create_app(db_path, study: Study, researcher_token: Optional[str] = None,
     @app.post("/api/participants")
     async def new_participant(request: Request):
         d = await _json(request)
+        return await run_in_threadpool(_new_participant, d)
+
+    def _new_participant(d: dict):
         browser = _small_json(d.get("browser", {}), "browser", 5000)
         rec = d.get("recruitment", {})
         if not isinstance(rec, dict) or set(rec) - set(RECRUITMENT_KEYS):
@@ -235,10 +248,15 @@ def create_app(db_path, study: Study, researcher_token: Optional[str] = None,
         return {"done": False, "trial": {"id": tid, "index": idx, "n_trials": total,
                                          "spec": spec}}
 
+    # the async routes read the body on the event loop, then do the checks and the SQLite
+    # transaction (which waits for the disk) on a worker thread
     @app.post("/api/trials/{trial_id}/frames")
     async def frames(trial_id: int, request: Request):
-        p = participant(request)
         d = await _json(request)
+        return await run_in_threadpool(_frames, trial_id, request, d)
+
+    def _frames(trial_id: int, request: Request, d: dict):
+        p = participant(request)
         seq, start = _int_field(d, "seq"), _int_field(d, "start")
         rows = check_rows(d.get("frames"), cfg)
         spec = store.trial_spec(p["id"], trial_id)
@@ -249,8 +267,11 @@ def create_app(db_path, study: Study, researcher_token: Optional[str] = None,
 
     @app.post("/api/trials/{trial_id}/commit")
     async def commit(trial_id: int, request: Request):
-        p = participant(request)
         d = await _json(request)
+        return await run_in_threadpool(_commit, trial_id, request, d)
+
+    def _commit(trial_id: int, request: Request, d: dict):
+        p = participant(request)
         n = _int_field(d, "n_frames", 1)
         spec = store.trial_spec(p["id"], trial_id)
         answer, conf = check_answer(spec, d)

@@ -13,7 +13,8 @@ Tables (docs/lab.md, "Schema"):
   chunks        trial_id, seq, start, n, data: float64 rows of FRAME_COLUMNS, little-endian
 
 A trial's frames arrive in chunks (seq 0, 1, ... with ``start`` = the frames already stored)
-and the judgment commits it. A trial still open when the server starts (its tab closed, the
+and the judgment commits it. Sending the last chunk or the commit again, unchanged, is
+accepted and changes nothing (a client whose answer was lost retries). A trial still open when the server starts (its tab closed, the
 server killed) becomes incomplete; asking for the next trial again starts a new attempt of
 the same plan slot.
 """
@@ -26,6 +27,7 @@ import hashlib
 import json
 import secrets
 import sqlite3
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -76,10 +78,24 @@ def hash_token(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
 
-class Store:
-    """The database at ``path`` (created with its schema if missing)."""
+SYNC_MODES = ("normal", "full")
 
-    def __init__(self, path):
+
+class Store:
+    """The database at ``path`` (created with its schema if missing).
+
+    sync: SQLite's ``synchronous`` setting. "normal" (default): in WAL mode a committed
+    transaction survives the process being killed (kill -9) and the file stays consistent
+    through a power cut, which may lose the last transactions; "full" also waits for the
+    disk at every commit, so it survives a power cut too, at a higher upload latency
+    (docs/lab.md, "Load")."""
+
+    def __init__(self, path, sync: str = "normal"):
+        if sync not in SYNC_MODES:
+            raise ValueError(f"sync must be one of {SYNC_MODES}, got {sync!r}")
+        self.sync = sync
+        self._local = threading.local()
+        self._write_lock = threading.Lock()
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with self._connect() as db:
@@ -87,17 +103,24 @@ class Store:
             db.executescript(SCHEMA)
 
     def _connect(self) -> sqlite3.Connection:
-        db = sqlite3.connect(self.path, timeout=30, isolation_level=None)
-        db.execute("PRAGMA synchronous=FULL")
-        db.execute("PRAGMA foreign_keys=ON")
-        db.row_factory = sqlite3.Row
+        """This thread's connection (one per thread, kept open)."""
+        db = getattr(self._local, "db", None)
+        if db is None:
+            db = sqlite3.connect(self.path, timeout=30, isolation_level=None)
+            db.execute(f"PRAGMA synchronous={self.sync.upper()}")
+            db.execute("PRAGMA foreign_keys=ON")
+            db.row_factory = sqlite3.Row
+            self._local.db = db
         return db
 
     @contextlib.contextmanager
     def transaction(self):
-        """One write transaction (BEGIN IMMEDIATE ... COMMIT; ROLLBACK on any error)."""
-        db = self._connect()
-        try:
+        """One write transaction (BEGIN IMMEDIATE ... COMMIT; ROLLBACK on any error).
+
+        The server's threads queue on one lock for it: SQLite's own busy wait sleeps in steps
+        of up to 100 ms, which was the tail of the upload latency under 50 bots."""
+        with self._write_lock:
+            db = self._connect()
             db.execute("BEGIN IMMEDIATE")
             try:
                 yield db
@@ -105,16 +128,11 @@ class Store:
                 db.execute("ROLLBACK")
                 raise
             db.execute("COMMIT")
-        finally:
-            db.close()
 
     @contextlib.contextmanager
     def reader(self):
-        db = self._connect()
-        try:
-            yield db
-        finally:
-            db.close()
+        """A connection for reads (each statement sees the last committed state)."""
+        yield self._connect()
 
     # --- setup ---------------------------------------------------------------------------
 
@@ -208,6 +226,11 @@ class Store:
             t = self._own_trial(db, participant_id, trial_id)
             if t["status"] != "open":
                 raise Conflict(f"trial {trial_id} is {t['status']}: no more frames accepted")
+            if seq < t["n_chunks"]:  # a re-sent chunk (its answer was lost) is accepted as is
+                old = db.execute("SELECT start, data FROM chunks WHERE trial_id = ? AND seq = ?",
+                                 (trial_id, seq)).fetchone()
+                if old["start"] == start and old["data"] == rows.astype("<f8").tobytes():
+                    return t["n_frames"]
             if seq != t["n_chunks"]:
                 raise Conflict(f"chunk out of order: expected seq {t['n_chunks']}, got {seq}")
             if start != t["n_frames"]:
@@ -231,6 +254,9 @@ class Store:
         """Store the judgment and close the trial (Conflict unless all its frames arrived)."""
         with self.transaction() as db:
             t = self._own_trial(db, participant_id, trial_id)
+            if t["status"] == "complete" and t["answer"] == json.dumps(answer, sort_keys=True) \
+                    and t["n_frames"] == n_frames:
+                return  # the same commit again (its answer was lost)
             if t["status"] != "open":
                 raise Conflict(f"trial {trial_id} is {t['status']}: it cannot be committed")
             if n_frames != t["n_frames"] or t["n_frames"] != need_frames:

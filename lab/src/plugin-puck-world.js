@@ -50,40 +50,10 @@ var jsPsychPuckWorld = (function (jspsych) {
       frame_ms: { type: jspsych.ParameterType.COMPLEX },
     },
   };
-  const COLORS = ["#e4572e", "#29335c", "#f3a712", "#669bbc"];
   const PAIR_NAMES = ["1-2", "1-3", "1-4", "2-3", "2-4", "3-4"];
   const CURSOR_BOX = [0.25, 5.75, 0.25, 3.75]; // physim.actions.clip_cursor
-
-  function label(spec, k) {
-    if (spec.question === "ab") return k === 0 ? "A" : k === 1 ? "B" : "";
-    return String(k + 1);
-  }
-
-  function draw(ctx, cfg, scale, s, cursor, held, spec, phase) {
-    const W = cfg.width * scale, H = cfg.height * scale, t = cfg.wall_half_thickness * scale;
-    ctx.fillStyle = "#3a3a3a";
-    ctx.fillRect(0, 0, W, H);
-    ctx.fillStyle = phase === "passive" ? "#ecebe4" : "#fbfaf5";
-    ctx.fillRect(t, t, W - 2 * t, H - 2 * t);
-    for (let k = 0; k < 4; k++) {
-      const x = s.pos[k][0] * scale, y = s.pos[k][1] * scale;
-      ctx.beginPath();
-      ctx.arc(x, y, cfg.radius * scale, 0, 2 * Math.PI);
-      ctx.fillStyle = spec.question === "ab" && k > 1 ? "#9a9a9a" : COLORS[k];
-      ctx.fill();
-      if (held === k + 1) { ctx.lineWidth = 3; ctx.strokeStyle = "#111"; ctx.stroke(); }
-      ctx.fillStyle = "#fff";
-      ctx.font = `bold ${Math.round(0.22 * scale)}px sans-serif`;
-      ctx.textAlign = "center"; ctx.textBaseline = "middle";
-      ctx.fillText(label(spec, k), x, y);
-    }
-    if (held > 0) {
-      ctx.beginPath();
-      ctx.moveTo(s.pos[held - 1][0] * scale, s.pos[held - 1][1] * scale);
-      ctx.lineTo(cursor[0] * scale, cursor[1] * scale);
-      ctx.lineWidth = 1.5; ctx.strokeStyle = "#111"; ctx.stroke();
-    }
-  }
+  const draw = (ctx, cfg, scale, s, cursor, held, spec, phase) =>
+    window.PhysimDraw.draw(ctx, cfg, scale, s.pos, cursor, held, spec.question, phase);
 
   function row(time, cursor, button, held, s) {
     const r = [time, cursor[0], cursor[1], button ? 1 : 0, held];

@@ -1,0 +1,66 @@
+"""The study page in a real browser: Debian's Chromium, driven by Playwright with real mouse
+down, move and up events. The test pages through the instructions and the consent, drags puck
+1 into puck 2, answers, and checks what the database holds; the observer, run over the
+recorded frames, gains target bits from them. It saves a screenshot of the trial."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+import physim
+from experiments.lab import read_games
+from experiments.lab.browser import LabServer, answer_trial, drag_into, start_study, study_file
+from physim.hypotheses import reference_space
+from physim.observer import ObserverConfig
+from physim.recorded import score_log
+
+pytestmark = pytest.mark.skipif(shutil.which("chromium") is None,
+                                reason="no chromium (apt-get install -y chromium; .ci/run does)")
+
+
+def test_a_person_drags_a_puck_into_another_and_the_trial_is_stored(tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    study = study_file(tmp_path / "study.json", passive_frames=20, trial_frames=220,
+                       instructions=["<p>Page one</p>", "<p>Page two</p>"])
+    db = tmp_path / "lab.sqlite"
+    rng = np.random.default_rng(0)
+    with LabServer(db, study, log=tmp_path / "server.log") as server, sync_playwright() as pw:
+        from experiments.lab.browser import chromium
+        browser = chromium(pw)
+        page = browser.new_page(viewport={"width": 900, "height": 720})
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        start_study(page, server.url)
+        page.wait_for_function("window.physimLab && window.physimLab.phase === 'interactive'",
+                               timeout=30_000)
+        drags = 0
+        while drag_into(page, 0, 1, moves=14):  # puck 1 into puck 2, again until time is up
+            drags += 1
+        assert drags >= 1
+        page.screenshot(path=str(tmp_path / "trial.png"))
+        answer_trial(page, rng)
+        browser.close()
+        assert errors == []
+    assert (tmp_path / "trial.png").stat().st_size > 5000
+    logs = read_games(db)
+    assert len(logs) == 1
+    g = logs[0]
+    assert g.n_frames == 241 and g.meta["complete"] and g.meta["answer"]["masses"]
+    assert 0 <= g.meta["confidence"] <= 100
+    assert not g.held[:20].any() and (g.held == 1).sum() > 20  # grabbed after the passive window
+    assert g.button[g.held == 1].all()
+    # the drag brought puck 1 into contact with puck 2
+    assert np.linalg.norm(g.pos[:, 0] - g.pos[:, 1], axis=-1).min() < 0.51
+    assert np.all(np.diff(g.time_ms) >= 0)
+    assert len(g.meta["client"]["frame_ms"]) > 100
+    # the observer over the recorded frames learns about the target (mass) from them
+    score = score_log(physim.WorldConfig(), ObserverConfig(), reference_space(), g)
+    lm, _ = score.mass_force_marginals(reference_space())
+    p = np.exp(lm)
+    entropy = -(p * np.where(p > 0, lm, 0.0)).sum(-1) / np.log(2)
+    assert entropy[0] - entropy[-1] > 0.0
+    assert score.truth >= 0 and score.log_posterior[-1, score.truth] > score.log_posterior[0, score.truth]
