@@ -18,7 +18,9 @@ distance between a simulated and a recorded puck over its R frames. Windows are 
 * ``collision``: nothing held, and a velocity jump (a bounce);
 * ``held``: a puck is held during some step of the window.
 
-Prints one JSON line per engine and group (count, share within 1 cm, median, p99, max, in
+A third row, ``physim_jittered_start``, compares physim with itself started from the
+recorded state jittered within its mm rounding: what the rounding alone moves. Prints one
+JSON line per engine and group (count, share within 1 cm, median, p99, max, in
 metres), and with ``--out`` writes them to ``DIR/replay_fidelity.json``.
 """
 
@@ -88,6 +90,27 @@ def _physim_windows(cfg, pos, vel, masses, forces, held, cursor):
     return jnp.swapaxes(p, 0, 1)  # [N, R, 4, 2]
 
 
+def rounding_errors(log: GameLog, r: int, seed: int = 0, half_step: float = 5e-4):
+    """Per window: how far physim's own 10-frame prediction moves when its start state is
+    jittered within the record's rounding (uniform +-``half_step`` m and m/s, a mm rounding):
+    (group [W], distance [W]); what the rounding alone can explain."""
+    cfg = world_of(log)
+    starts, groups = windows(log, r)
+    steps = starts[:, None] + np.arange(r)
+    cursor = jnp.asarray(np.nan_to_num(log.cursor).astype(np.float32)[steps])
+    n = len(starts)
+    rng = np.random.RandomState(seed)
+    args = (jnp.broadcast_to(jnp.asarray(log.masses), (n, 4)),
+            jnp.broadcast_to(jnp.asarray(log.forces), (n, 4, 4)),
+            jnp.asarray(log.held[steps], jnp.int32), cursor)
+    jitter = lambda a: (a + rng.uniform(-half_step, half_step, a.shape)).astype(np.float32)  # noqa: E731
+    base = np.asarray(_physim_windows(cfg, jnp.asarray(log.pos[starts]),
+                                      jnp.asarray(log.vel[starts]), *args))
+    moved = np.asarray(_physim_windows(cfg, jnp.asarray(jitter(log.pos[starts])),
+                                       jnp.asarray(jitter(log.vel[starts])), *args))
+    return groups, np.linalg.norm(base - moved, axis=-1).max(axis=(1, 2))
+
+
 def window_errors(log: GameLog, r: int, box2d: bool = True):
     """Per window: (group [W], physim error [W], pybox2d error [W] or None), metres."""
     cfg = world_of(log)
@@ -123,7 +146,9 @@ def summarise(errors: np.ndarray) -> dict:
 
 def fidelity(logs, r: int = 10, box2d: bool = True) -> dict:
     """{engine: {group: summary}} over all windows of ``logs``: the groups of :data:`GROUPS`,
-    and all_unheld (free, touch and collision)."""
+    and all_unheld (free, touch and collision). Engines: physim and pybox2d against the
+    record, and ``physim_jittered_start``: physim against itself from a start jittered within
+    the record's mm rounding (:func:`rounding_errors`)."""
     per = [window_errors(g, r, box2d) for g in logs]
     groups = np.concatenate([p[0] for p in per])
     out = {}
@@ -133,6 +158,10 @@ def fidelity(logs, r: int = 10, box2d: bool = True) -> dict:
         e = np.concatenate([p[k] for p in per])
         out[engine] = {g: summarise(e[groups == g]) for g in GROUPS}
         out[engine]["all_unheld"] = summarise(e[groups != "held"])
+    rounding = [rounding_errors(g, r) for g in logs]
+    e = np.concatenate([x[1] for x in rounding])
+    out["physim_jittered_start"] = {g: summarise(e[groups == g]) for g in GROUPS}
+    out["physim_jittered_start"]["all_unheld"] = summarise(e[groups != "held"])
     return out
 
 
