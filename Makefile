@@ -5,10 +5,11 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 PYTEST_ARGS ?= -q -n 2 --dist loadfile --no-loadscope-reorder
 
-$(VENV)/.installed: pyproject.toml
+$(VENV)/.installed: pyproject.toml lab/package-lock.json
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[test]'
+	cd lab && npm ci --no-audit --no-fund --loglevel=error  # the study page's jsPsych (docs/lab.md)
 	touch $@
 
 .PHONY: run test bench

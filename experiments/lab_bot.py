@@ -65,7 +65,7 @@ class Policy:
         g, o = self.pair
         if held == 0:
             aim = pos[g]
-            if np.linalg.norm(aim - cursor) < 0.12:
+            if np.linalg.norm(aim - cursor) < 0.2:
                 return np.zeros(2), True  # on the puck: press
             return _towards(cursor, aim, 0.15), False
         self.hold += 1
@@ -77,9 +77,10 @@ class Policy:
 
 
 def _towards(cursor, aim, speed):
+    """The cursor velocity (m / frame) that reaches ``aim`` in one window, at most ``speed``."""
     d = np.asarray(aim) - cursor
     n = np.linalg.norm(d)
-    return d if n <= WINDOW * speed else d / n * speed
+    return d / WINDOW if n <= WINDOW * speed else d / n * speed
 
 
 def grab(held, button, pos, cursor, radius=0.25) -> int:

@@ -18,7 +18,7 @@ Researcher routes (``Authorization: Bearer <researcher token>``, given at start)
   GET /api/admin/export.jsonl         committed trials with their frames, one per line
   GET /api/admin/recruitment.csv      pid -> PROLIFIC_PID, STUDY_ID, SESSION_ID
   GET /api/admin/trials/{id}          one trial (any status) with its spec and frames
-  GET /api/admin/trials/{id}/scores   the scorer's per-window rows of that trial (hook; 404
+  GET /api/admin/trials/{id}/scores   the scorer's windows.csv rows of game "lab:<id>" (404
                                       until ``--scores DIR`` points at score_humans output)
 
 Every refusal is a 4xx whose JSON is ``{"detail": "<one message>"}``, and a refused request
@@ -331,7 +331,7 @@ def create_app(db_path, study: Study, researcher_token: Optional[str] = None,
             bad("no observer scores: run python -m experiments.score_humans --db DB --out DIR "
                 "and start the server with --scores DIR", 404)
         with open(path, newline="") as f:
-            rows = [r for r in csv.DictReader(f) if str(r.get("trial_id")) == str(trial_id)]
+            rows = [r for r in csv.DictReader(f) if r.get("game") == f"lab:{trial_id}"]
         if not rows:
             bad(f"the scores in {path} hold no rows of trial {trial_id}", 404)
         return {"rows": rows}

@@ -174,3 +174,36 @@ def study_file(path, **over) -> Path:
     d.update(over)
     Path(path).write_text(json.dumps(d))
     return Path(path)
+
+
+def screenshot(out, study=None) -> Path:
+    """Play into a fresh temporary database and save a screenshot of a puck being dragged."""
+    import tempfile
+
+    from playwright.sync_api import sync_playwright
+    with tempfile.TemporaryDirectory() as tmp:
+        study = study or study_file(Path(tmp) / "study.json", trial_frames=600)
+        with LabServer(Path(tmp) / "lab.sqlite", study) as server, sync_playwright() as pw:
+            browser = chromium(pw)
+            page = browser.new_page(viewport={"width": 760, "height": 560})
+            start_study(page, server.url)
+            page.wait_for_function("window.physimLab && window.physimLab.phase === 'interactive'")
+            pos = _lab(page, "pos")
+            page.mouse.move(*_screen(page, pos[0]))
+            page.mouse.down()
+            for _ in range(20):
+                pos = _lab(page, "pos")
+                page.mouse.move(*_screen(page, np.clip(pos[1], 0.3, 5.7)), steps=2)
+                page.wait_for_timeout(16)
+            page.screenshot(path=str(out))
+            page.mouse.up()
+            browser.close()
+    return Path(out)
+
+
+if __name__ == "__main__":
+    import argparse
+    ap = argparse.ArgumentParser(description="Save a screenshot of a trial being played "
+                                             "(python -m experiments.lab.browser --screenshot PNG).")
+    ap.add_argument("--screenshot", required=True)
+    print(screenshot(ap.parse_args().screenshot))

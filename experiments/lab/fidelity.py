@@ -90,8 +90,9 @@ def drift(game: GameLog) -> np.ndarray:
     return np.linalg.norm(pred - game.pos[1:], axis=-1).max(axis=-1)
 
 
-def play(out: Path, n: int, trial_frames: int, seed: int) -> Path:
-    """n scripted trials in headless Chromium into out/lab.sqlite (one participant)."""
+def play(out: Path, n: int, trial_frames: int, seed: int, study=None) -> Path:
+    """n scripted trials in headless Chromium into out/lab.sqlite (one participant) of a
+    short study of physim's task, or of the study file ``study`` (its first n trials)."""
     from playwright.sync_api import sync_playwright
 
     from experiments.lab.browser import LabServer, chromium, play_trial, start_study, study_file
@@ -99,9 +100,10 @@ def play(out: Path, n: int, trial_frames: int, seed: int) -> Path:
     db = out / "lab.sqlite"
     for p in out.glob("lab.sqlite*"):
         p.unlink()
-    study = study_file(out / "study.json", name="fidelity", conditions={"split": "train"},
-                       blocks=[{"task": "mass", "practice": 0, "trials": n}],
-                       passive_frames=20, trial_frames=trial_frames)
+    if study is None:
+        study = study_file(out / "study.json", name="fidelity", conditions={"split": "train"},
+                           blocks=[{"task": "mass", "practice": 0, "trials": n}],
+                           passive_frames=20, trial_frames=trial_frames)
     rng = np.random.default_rng(seed)
     with LabServer(db, study, log=out / "server.log") as server, sync_playwright() as pw:
         browser = chromium(pw)
@@ -123,10 +125,13 @@ def main(argv=None) -> None:
     ap.add_argument("--out", default="runs/lab_fidelity", help="folder for --play")
     ap.add_argument("--trial-frames", type=int, default=300)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--study", default=None,
+                    help="with --play: play the first N trials of this study file instead")
     args = ap.parse_args(argv)
     if bool(args.db) == bool(args.play):
         ap.error("give either --db DB or --play N")
-    db = Path(args.db) if args.db else play(Path(args.out), args.play, args.trial_frames, args.seed)
+    db = Path(args.db) if args.db else play(Path(args.out), args.play, args.trial_frames, args.seed,
+                                                args.study)
     games = read_games(db)
     if not games:
         raise SystemExit(f"no committed trials in {db}")

@@ -5,7 +5,12 @@ type that the scorer, the strategy classifier and the human import share. Its fi
 physim's convention: frame t's ``held`` and ``cursor`` are what the step t -> t + 1 applied
 (the page records a row, then steps). ``meta`` holds the judgment and where the trial came from:
 
-  answer, confidence   the judgment (JSON as the page sent it) and the 0-100 rating
+  answer               the judgment as the page sent it ({"choice": ...}, {"masses": [4]} or
+                       {"forces": [6 words]})
+  answers, confidence  {task: answer} in the scorer's terms (experiments.score_humans: the
+                       answer word for "ab" questions, the 4 masses, or the 6 pair strengths
+                       +3 attract / 0 / -3 repel in PAIRS order) and {task: the 0-100 rating}
+  game                 "lab:<trial id>", the scorer's game id (its windows.csv "game" column)
   study, trial_index   the study's name, the trial's place in the participant's plan
   participant          the pseudonymous pid ("p-..."); never a recruiting site's ID
   browser, client      user agent, screen, and the trial's animation-frame timing
@@ -50,8 +55,12 @@ def _log(t: dict, frames: np.ndarray) -> GameLog:
     spec = json.loads(t["spec"])
     n = len(frames)
     client = json.loads(t["client"]) if t["client"] else {}
-    meta = dict(answer=json.loads(t["answer"]) if t["answer"] else None,
-                confidence=t["confidence"], study=t["study"], trial_index=t["idx"],
+    answer = json.loads(t["answer"]) if t["answer"] else None
+    scored = scorer_answer(spec, answer)
+    meta = dict(answer=answer, game=f"lab:{t['id']}",
+                answers={} if scored is None else {spec["task"]: scored},
+                confidence={} if t["confidence"] is None else {spec["task"]: t["confidence"]},
+                study=t["study"], trial_index=t["idx"],
                 participant=t["pid"], browser=json.loads(t["browser"]), client=client,
                 complete=t["status"] == "complete", status=t["status"],
                 practice=spec["practice"], passive_frames=spec["passive_frames"],
@@ -64,6 +73,20 @@ def _log(t: dict, frames: np.ndarray) -> GameLog:
                    masses=np.asarray(spec["masses"]), forces=np.asarray(spec["forces"]),
                    task=spec["task"], world=spec["world"], condition=spec["condition"],
                    player=t["pid"], meta=meta)
+
+
+STRENGTH = {"attract": 3.0, "none": 0.0, "repel": -3.0}
+
+
+def scorer_answer(spec: dict, answer):
+    """A judgment in the scorer's terms (module docstring), or None without one."""
+    if not isinstance(answer, dict):
+        return None
+    if spec["question"] == "ab":
+        return answer.get("choice")
+    if spec["task"] == "mass":
+        return [float(m) for m in answer["masses"]]
+    return [STRENGTH[w] for w in answer["forces"]]
 
 
 def read_games(db_path, include_incomplete: bool = False) -> list[GameLog]:

@@ -1,7 +1,8 @@
 /* The researcher's replay page: any stored trial (complete or not), frame by frame, with the
  * cursor and the held puck. Below it, the observer's curves for the trial come from
  * GET /api/admin/trials/{id}/scores: the rows of score_humans' windows.csv for that trial
- * (the server's --scores DIR); every numeric column whose name contains "bits" is drawn
+ * (the server's --scores DIR; rows whose "game" is "lab:<id>"); every numeric column whose
+ * name holds "entropy", "bits" or "p_truth" is drawn, each scaled to its own largest value,
  * against the column "frame" (or the row number). Until scores exist the panel says so. */
 (function () {
   "use strict";
@@ -33,12 +34,12 @@
     const c = $("scores"), ctx = c.getContext("2d");
     ctx.clearRect(0, 0, c.width, c.height);
     if (!scores || !scores.length) return;
-    const cols = Object.keys(scores[0]).filter((k) => k.includes("bits") && scores.every((r) => isFinite(parseFloat(r[k]))));
+    const cols = Object.keys(scores[0]).filter((k) => /entropy|bits|p_truth/.test(k) && scores.every((r) => isFinite(parseFloat(r[k]))));
     const xs = scores.map((r, i) => (r.frame !== undefined ? parseFloat(r.frame) : i));
     const xmax = Math.max(...xs, trial.frames.length - 1);
-    const ymax = Math.max(1e-9, ...cols.flatMap((k) => scores.map((r) => parseFloat(r[k]))));
     const colors = ["#29335c", "#e4572e", "#669bbc", "#f3a712"];
     cols.forEach((k, j) => {
+      const ymax = Math.max(1e-9, ...scores.map((r) => parseFloat(r[k])));
       ctx.beginPath();
       scores.forEach((r, i) => {
         const x = (xs[i] / xmax) * c.width, y = c.height - (parseFloat(r[k]) / ymax) * (c.height - 10);
