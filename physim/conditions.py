@@ -204,14 +204,20 @@ def get_split(name: str, seed: int = 0) -> ConditionSet:
     return train if name == "train" else test
 
 
+NAMED_SPACES = ("reference", "bramley2018")
+"""Hypothesis-space names besides "small:MxF": the reference space, and the task of Bramley
+et al. (2018) (``physim.bramley``: its world, 2,187 hypotheses and Exp 2's start states)."""
+
+
 def parse_hypotheses(text: str) -> Optional[tuple[int, int]]:
-    """A hypothesis-space name: "reference" -> None; "small:MxF" -> (M, F) (ValueError
-    otherwise)."""
-    if text == "reference":
+    """A hypothesis-space name: one of :data:`NAMED_SPACES` -> None; "small:MxF" -> (M, F)
+    (ValueError otherwise)."""
+    if text in NAMED_SPACES:
         return None
     m = re.fullmatch(r"small:(\d+)x(\d+)", text)
     if not m:
-        raise ValueError(f"hypotheses must be 'reference' or 'small:MxF', got {text!r}")
+        raise ValueError(f"hypotheses must be 'reference', 'bramley2018' or 'small:MxF', "
+                         f"got {text!r}")
     return int(m.group(1)), int(m.group(2))
 
 
@@ -219,9 +225,14 @@ def named_split(hypotheses: str, split: str) -> tuple[Optional[HypothesisSpace],
     """(space, conditions) of a hypothesis-space name and a split: "reference" -> (None, the
     reference split: an environment's default space); "small:MxF" -> the deterministic M x F
     subset (:func:`physim.hypotheses.small_space`) with the reference start states and their
-    truths folded into it (mass index mod M, force index mod F), for tests and quick runs."""
+    truths folded into it (mass index mod M, force index mod F), for tests and quick runs;
+    "bramley2018" -> :func:`physim.bramley.space` and its split's start states (whose world
+    is :func:`named_world`'s)."""
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r}: expected one of {SPLITS}")
+    if hypotheses == "bramley2018":
+        from physim import bramley
+        return bramley.space(), bramley.conditions(split).conditions
     small = parse_hypotheses(hypotheses)
     if small is None:
         return None, get_split(split)
@@ -230,3 +241,13 @@ def named_split(hypotheses: str, split: str) -> tuple[Optional[HypothesisSpace],
     conds = train if split == "train" else test
     return space, make_condition_set(conds.pos, conds.vel, conds.mass_index % small[0],
                                      conds.force_index % small[1], space)
+
+
+def named_world(hypotheses: str):
+    """The WorldConfig a hypothesis-space name plays in: ``physim.bramley.WORLD`` for
+    "bramley2018", else None (the environment's default world)."""
+    parse_hypotheses(hypotheses)
+    if hypotheses == "bramley2018":
+        from physim import bramley
+        return bramley.WORLD
+    return None

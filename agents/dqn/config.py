@@ -27,10 +27,11 @@ preset, ``TrainConfig()`` the ``paper`` preset's RQN.
 Epsilon and the target copy count *completed* episodes over all parallel episodes (with one
 episode at a time that is the spec's "every 20 games").
 
-The environment: ``hypotheses`` "reference" (the 32 x 32 space and the reference conditions)
-or "small:MxF" (a deterministic M x F subset, :func:`physim.hypotheses.small_space`, with the
-reference start states and their truths folded into it, for tests); ``n_frames`` frames per
-action (40; fewer only for tests).
+The environment: ``hypotheses`` "reference" (the 32 x 32 space and the reference conditions),
+"bramley2018" (the human study's task, ``physim.bramley``: its world, space and Exp 2's start
+states, split by participant) or "small:MxF" (a deterministic M x F subset,
+:func:`physim.hypotheses.small_space`, with the reference start states and their truths
+folded into it, for tests); ``n_frames`` frames per action (40; fewer only for tests).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ import numpy as np
 
 from agents.dqn.networks import MODELS
 from agents.config_json import config_from_json
-from physim.conditions import named_split, parse_hypotheses
+from physim.conditions import named_split, named_world, parse_hypotheses
 from physim.observer import TARGETS
 
 PRESETS = ("paper", "fast", "belief")
@@ -220,8 +221,9 @@ def _make_env(task, hypotheses, n_frames, resync_frames, split, condition, obser
                          observation).with_target(task)
     space, conditions = named_split(hypotheses, split)
     cfg_obs = ObserverConfig(n_frames=n_frames, resync_frames=resync_frames)
+    cfg_world = named_world(hypotheses)
     if space is None:
         return PhysimEnv(task, split=split, condition=condition, cfg_obs=cfg_obs,
-                         observation=observation)
+                         observation=observation, cfg_world=cfg_world)
     return PhysimEnv(task, split=split, condition=condition, cfg_obs=cfg_obs, space=space,
-                     conditions=conditions, observation=observation)
+                     conditions=conditions, observation=observation, cfg_world=cfg_world)

@@ -41,7 +41,7 @@ from brax.training.agents.ppo import networks as ppo_networks
 
 from agents.mouse import scripted as mouse_scripted, ppo_compat
 from agents.config_json import config_from_json
-from physim.conditions import SPLITS, named_split, parse_hypotheses
+from physim.conditions import SPLITS, named_split, named_world, parse_hypotheses
 from physim.mouse import BELIEF_LAYOUT, MAX_WINDOWS, MOUSE_FEATURES, MouseEnv
 from physim.observer import TARGETS
 
@@ -233,10 +233,11 @@ def make_eval_env(cfg: MousePPOConfig, split: str = "test") -> MouseEnv:
 @functools.lru_cache(maxsize=8)
 def _make_env(task: str, hypotheses: str, split: str, observation: str) -> MouseEnv:
     space, conditions = named_split(hypotheses, split)
+    cfg_world = named_world(hypotheses)
     if space is None:
-        return MouseEnv(task, split=split, observation=observation)
+        return MouseEnv(task, split=split, observation=observation, cfg_world=cfg_world)
     return MouseEnv(task, split=split, space=space, conditions=conditions,
-                    observation=observation)
+                    observation=observation, cfg_world=cfg_world)
 
 
 def network_factory(cfg: MousePPOConfig) -> Callable:
