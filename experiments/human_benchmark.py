@@ -1,7 +1,7 @@
 """Agents on the task people played in Bramley et al. (2018), Exp 2, beside the people.
 
     python -m experiments.human_benchmark --out DIR [--agents random,planner,scripted,mouse_random]
-        [--seeds 3] [--games N] [--planner-top-k 2] [--planner-candidates 8]
+        [--seeds 3] [--games N] [--planner-top-k 2] [--planner-candidates 8] [--run RUN ...]
 
 Every agent plays the 90 start states of the 10 test participants (P31-P40; ``--games N``
 takes the first N) once per question ("mass": which of A and B is heavier; "force": how A
@@ -18,7 +18,10 @@ trials are scored by ``experiments.score_humans``.)
 Agents: ``random`` (uniform over the 645 actions; 3 seeds), ``planner`` (the greedy EIG
 planner, ``agents.planning.planner``, deterministic), ``scripted`` (the scripted mouse
 controller, ``agents.mouse.scripted``, deterministic) and ``mouse_random`` (uniform mouse
-actions; 3 seeds). Writes ``DIR/games.jsonl`` (one row per game, written as each agent
+actions; 3 seeds). ``--run RUN ...`` adds trained runs (``experiments.train`` or
+``experiments.train_mouse`` with ``--set hypotheses=bramley2018``; a Q-network's greedy
+policy, or the mouse PPO's), each named by its model and pooled over the runs given, one
+seed each. Writes ``DIR/games.jsonl`` (one row per game, written as each agent
 finishes), ``DIR/human_benchmark.json`` (the table), ``DIR/human_benchmark.md`` and
 ``DIR/human_benchmark.png``.
 """
@@ -51,7 +54,7 @@ PASSIVE_FRAMES = 40
 
 
 def _kind(agent: str) -> str:
-    return "mouse" if agent in ("scripted", "mouse_random") else "discrete"
+    return "mouse" if agent in ("scripted", "mouse_random", "mouse_ppo") else "discrete"
 
 
 @functools.lru_cache(maxsize=16)
@@ -90,9 +93,34 @@ def _play_fn(env, act, n_steps: int, mouse: bool):
 
 
 @functools.lru_cache(maxsize=None)
-def _env(kind: str, target: str):
-    obs = "frames+belief" if kind == "mouse" else "frames"
+def _env(kind: str, target: str, obs: str = ""):
+    obs = obs or ("frames+belief" if kind == "mouse" else "frames")
     return bramley.make_env(target, "test", kind=kind, observation=obs)
+
+
+def load_run(run_dir):
+    """(agent name, kind, observation, Policy or MousePolicy, seed) of a trained run on
+    hypotheses=bramley2018 (SystemExit naming the problem otherwise)."""
+    from pathlib import Path
+
+    from agents.mouse import ppo as mouse_ppo
+    from agents.mouse.evaluation import brax_policy
+    from experiments.evaluate import load_policy
+
+    d = Path(run_dir)
+    if not (d / "config.json").exists():
+        raise SystemExit(f"--run: no run in {d} (config.json missing)")
+    if mouse_ppo.is_mouse_run(d):
+        cfg, pol = mouse_ppo.load_policy(d)
+        agent, kind, obs, policy = "mouse_ppo", "mouse", cfg.observation, brax_policy(pol)
+    else:
+        cfg, policy = load_policy(d)
+        agent, kind, obs = cfg.model, "discrete", (
+            "frames+belief" if cfg.model == "belief" else "frames")
+    if cfg.hypotheses != bramley.NAME:
+        raise SystemExit(f"--run {d}: trained on hypotheses={cfg.hypotheses!r}; the benchmark "
+                         f"needs runs trained with --set hypotheses={bramley.NAME}")
+    return agent, kind, obs, policy, int(getattr(cfg, "seed", 0)), cfg.task
 
 
 def _policy(agent: str, env, top_k: int, candidates: int, target: str):
@@ -108,18 +136,21 @@ def _policy(agent: str, env, top_k: int, candidates: int, target: str):
 
 
 def play_agent(agent: str, target: str, seed: int, n_games: int, top_k: int = 2,
-               candidates: int = 8) -> dict:
+               candidates: int = 8, run=None) -> dict:
     """One agent's games on one question: numpy arrays target_bits / mismatched_bits [N, S]
     (per step), log_mass / log_force [N, S + 1, 3] (the question marginals after the passive
     window and each step), frames [S + 1] (the frame each row stands at), truth_mass /
     truth_force int [N] (the true answers)."""
-    kind = _kind(agent)
-    env = _env(kind, target if kind == "mouse" else "mass")
+    if run is not None:  # (kind, observation, policy) of a trained run
+        kind, obs, pol = run
+    else:
+        kind, obs, pol = _kind(agent), "", None
+    env = _env(kind, target if kind == "mouse" else "mass", obs)
     if kind == "discrete":
         env = env.with_target(target)  # the same program_key: one program for both questions
     n_steps = bramley.N_WINDOWS if kind == "mouse" else bramley.N_ACTIONS
     step_frames = 10 if kind == "mouse" else 40
-    pol = _policy(agent, env, top_k, candidates, target)
+    pol = pol or _policy(agent, env, top_k, candidates, target)
     conditions = np.arange(n_games, dtype=np.int32)
     key_env = env if kind == "mouse" else env.program_key
     out = _play_fn(key_env, pol.act, n_steps, kind == "mouse")(
@@ -254,6 +285,8 @@ def main(argv=None):
     ap.add_argument("--games", type=int, default=90, help="the first N of the 90 test states")
     ap.add_argument("--planner-top-k", type=int, default=2)
     ap.add_argument("--planner-candidates", type=int, default=8)
+    ap.add_argument("--run", nargs="*", default=[], metavar="RUN",
+                    help="trained runs on hypotheses=bramley2018 to add")
     args = ap.parse_args(argv)
     agents = [a for a in args.agents.split(",") if a]
     bad = [a for a in agents if a not in AGENTS]
@@ -263,6 +296,7 @@ def main(argv=None):
         ap.error("--games must be in 1..90")
     if args.seeds < 1:
         ap.error("--seeds must be >= 1")
+    runs = [load_run(d) for d in args.run]
     os.makedirs(args.out, exist_ok=True)
     trials = bramley.conditions("test")
     rows = []
@@ -283,6 +317,13 @@ def main(argv=None):
                 print(json.dumps(dict(agent=agent, question=q, seed=seed, games=len(new),
                                       accuracy=float(np.mean([r["correct"] for r in new])),
                                       seconds=round(time.time() - t0, 1))), flush=True)
+    for agent, kind, obs, policy, seed, task in runs:  # a run plays the question it learned
+        games = play_agent(agent, task, seed, args.games, run=(kind, obs, policy))
+        new = game_rows(agent, task, seed, games, trials.participant, trials.world_id)
+        rows.extend(new)
+        with open(jsonl, "a") as f:
+            for r in new:
+                f.write(json.dumps(r) + "\n")
     table = summarise(rows, args.games)
     _write_json(os.path.join(args.out, "human_benchmark.json"),
                 dict(games=args.games, seeds=args.seeds, planner_top_k=args.planner_top_k,
