@@ -79,7 +79,12 @@ def test_a_trial_is_stored_and_read_back_as_a_gamelog(lab):
     np.testing.assert_allclose(g.pos[0], tr["spec"]["pos"], rtol=1e-6)
     np.testing.assert_allclose(g.masses, tr["spec"]["masses"])
     assert g.task == tr["spec"]["task"] and g.world == "paper"
-    assert g.meta["answer"] == answer_for(tr["spec"]) and g.meta["confidence"] == 70
+    task = tr["spec"]["task"]
+    assert g.meta["answer"] == answer_for(tr["spec"]) and g.meta["confidence"] == {task: 70}
+    # the scorer's terms: the masses, or each pair's strength (+3 attract, -3 repel)
+    assert g.meta["answers"] == {task: [1.0, 2.0, 3.0, 1.0] if task == "mass"
+                                 else [3.0, 0.0, -3.0, 0.0, 0.0, 0.0]}
+    assert g.meta["game"] == f"lab:{tr['id']}"
     assert g.meta["complete"] is True and g.meta["study"] == "t"
     assert g.meta["trial_index"] == 0 and g.meta["browser"]["userAgent"] == "pytest"
     # the recruiting site's IDs are kept apart: in recruitment.csv only
@@ -271,3 +276,19 @@ def test_other_refusals_have_one_message(lab):
                     json={"seq": 0, "start": 0, "frames": rows})
     assert r.status_code == 400 and "start state" in r.json()["detail"]
     assert N_COLUMNS == 21
+
+
+def test_the_command_line_refuses_a_bad_study_and_exports_a_database(lab, tmp_path, capsys):
+    from experiments.lab.__main__ import main
+    with pytest.raises(SystemExit) as e:
+        main(["--db", str(tmp_path / "x.sqlite"), "--study", str(tmp_path / "none.json")])
+    assert e.value.code == 2 and "no such file" in capsys.readouterr().err
+    client, store, db = lab
+    auth, pid = join(client)
+    play(client, auth)
+    main(["export", "--db", str(db), "--out", str(tmp_path / "out")])
+    trials = (tmp_path / "out" / "trials.csv").read_text().splitlines()
+    frames = (tmp_path / "out" / "frames.csv").read_text().splitlines()
+    assert len(trials) == 2 and pid in trials[1] and len(frames) == 1 + 36
+    with pytest.raises(SystemExit):
+        main(["export", "--db", str(tmp_path / "missing.sqlite"), "--out", str(tmp_path)])
