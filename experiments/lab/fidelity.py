@@ -14,7 +14,9 @@ database instead. It prints:
   trial and at its last frame (median and max over trials). Collisions make this chaotic, so
   it grows with the trial's length; it says how long a replay stays true without resync.
 * frame time: median and p99 of the intervals between the page's ``requestAnimationFrame``
-  timestamps, over all stored trials.
+  timestamps, over all stored trials; how many physics steps the animation frames ran; and
+  wall time per simulated second (1 when the world kept pace with the clock).
+  ``--cpu-throttle 6`` plays on a page slowed down six times (DevTools' CPU throttling).
 """
 
 from __future__ import annotations
@@ -90,7 +92,8 @@ def drift(game: GameLog) -> np.ndarray:
     return np.linalg.norm(pred - game.pos[1:], axis=-1).max(axis=-1)
 
 
-def play(out: Path, n: int, trial_frames: int, seed: int, study=None) -> Path:
+def play(out: Path, n: int, trial_frames: int, seed: int, study=None,
+         cpu_throttle: float = 1.0) -> Path:
     """n scripted trials in headless Chromium into out/lab.sqlite (one participant) of a
     short study of physim's task, or of the study file ``study`` (its first n trials)."""
     from playwright.sync_api import sync_playwright
@@ -108,6 +111,9 @@ def play(out: Path, n: int, trial_frames: int, seed: int, study=None) -> Path:
     with LabServer(db, study, log=out / "server.log") as server, sync_playwright() as pw:
         browser = chromium(pw)
         page = browser.new_page(viewport={"width": 900, "height": 720})
+        if cpu_throttle != 1.0:  # DevTools' CPU slowdown: a slow machine's display
+            page.context.new_cdp_session(page).send("Emulation.setCPUThrottlingRate",
+                                                    {"rate": cpu_throttle})
         start_study(page, server.url)
         for i in range(n):
             t0 = time.time()
@@ -125,13 +131,15 @@ def main(argv=None) -> None:
     ap.add_argument("--out", default="runs/lab_fidelity", help="folder for --play")
     ap.add_argument("--trial-frames", type=int, default=300)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cpu-throttle", type=float, default=1.0,
+                    help="with --play: slow the page's CPU down by this factor (DevTools)")
     ap.add_argument("--study", default=None,
                     help="with --play: play the first N trials of this study file instead")
     args = ap.parse_args(argv)
     if bool(args.db) == bool(args.play):
         ap.error("give either --db DB or --play N")
     db = Path(args.db) if args.db else play(Path(args.out), args.play, args.trial_frames, args.seed,
-                                                args.study)
+                                                args.study, args.cpu_throttle)
     games = read_games(db)
     if not games:
         raise SystemExit(f"no committed trials in {db}")
@@ -150,6 +158,16 @@ def main(argv=None) -> None:
     if ft.size:
         print(f"  animation frames: {ft.size}, interval median {np.median(ft):.2f} ms, p99 "
               f"{np.quantile(ft, 0.99):.2f} ms")
+    hist = {}
+    for g in games:
+        for k, v in g.meta["client"].get("steps_per_frame", {}).items():
+            hist[int(k)] = hist.get(int(k), 0) + v
+    if hist:
+        total = sum(hist.values())
+        print("  steps per animation frame: " + ", ".join(
+            f"{k}: {v / total:.1%}" for k, v in sorted(hist.items())))
+    pace = [(g.time_ms[-1] - g.time_ms[0]) / ((g.n_frames - 1) * 1000 / 60) for g in games]
+    print(f"  wall time per simulated second: median {np.median(pace):.3f}, max {max(pace):.3f}")
     held = np.concatenate([g.held for g in games])
     print(f"  frames with a puck held: {np.mean(held > 0):.1%}")
     print(json.dumps(dict(windows=int(len(err)), within_1cm=float(np.mean(err < 0.01)),
