@@ -3,8 +3,8 @@ controls through the physics.
 
     python -m experiments.gamelogs DIR [DIR ...]
 
-A discrete game is its condition's start state, the 40-frame passive window (nothing held),
-then each action's 40 frames (the puck ``a % 5`` held, the cursor on the action's eased path
+A discrete game is its condition's start state, the passive window (the environment's T
+frames, 40 by default, nothing held), then each action's T frames (the puck ``a % 5`` held, the cursor on the action's eased path
 from where the last one ended, (0, 0) at the start); a mouse game is the same passive
 window, then 10 frames per window (the window's held puck, the cursor moving at the action's
 velocity from (0.25, 0.25)). :func:`replay` simulates the true world of G games along those
@@ -46,8 +46,6 @@ from physim.physics.config import WorldConfig
 from physim.physics.state import PuckState
 from physim.physics.stepper import rollout_flat
 
-PASSIVE_FRAMES = DEFAULT_FRAMES
-"""Frames of the passive window that starts every game (nothing held)."""
 GAMES_FILE = "games.npz"
 PAD_GAMES = 64
 """Games are replayed in batches padded to a multiple of this, and controls to
@@ -173,10 +171,11 @@ def _logs(env, index, held, cursor, button, seg_frames, done_step, target_bits,
     g = len(index)
     cfg_world = env.cfg_world
     conditions = env.conditions
-    pre = np.zeros((g, PASSIVE_FRAMES), np.int32)
+    passive = getattr(env, "discrete", env).cfg_obs.n_frames  # the reset's passive window
+    pre = np.zeros((g, passive), np.int32)
     held_f = np.concatenate([pre, held], 1)
-    cursor_f = np.concatenate([np.full((g, PASSIVE_FRAMES, 2), np.nan, np.float32), cursor], 1)
-    button_f = np.concatenate([np.zeros((g, PASSIVE_FRAMES), bool), button], 1)
+    cursor_f = np.concatenate([np.full((g, passive, 2), np.nan, np.float32), cursor], 1)
+    button_f = np.concatenate([np.zeros((g, passive), bool), button], 1)
     masses = np.asarray(conditions.masses)[index]
     forces = np.asarray(conditions.forces)[index]
     pos0, vel0, world = _passive(env, index)
@@ -188,14 +187,14 @@ def _logs(env, index, held, cursor, button, seg_frames, done_step, target_bits,
     logs = []
     for i in range(g):  # host-side packing of each game's rows
         steps = int(done_step[i])
-        t = PASSIVE_FRAMES + steps * seg_frames + 1
+        t = passive + steps * seg_frames + 1
         h = held_f[i, :t].copy()
         c = cursor_f[i, :t].copy()
         b = button_f[i, :t].copy()
         h[-1] = h[-2] if steps else 0  # the game ends: nothing releases what it holds
         b[-1] = b[-2] if steps else False
         c[-1] = c[-2]
-        first = [PASSIVE_FRAMES + 1 + j * seg_frames for j in range(steps)]
+        first = [passive + 1 + j * seg_frames for j in range(steps)]
         info = dict(meta, kind=kind, done_step=steps,
                     segments=dict(first=first, frames=seg_frames,
                                   target_bits=[float(x) for x in target_bits[i][:steps]],

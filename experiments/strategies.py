@@ -23,7 +23,8 @@ imported human games are GameLogs too), groups the games by ``player`` and ``tas
 
 ``--gallery N`` renders N random periods of each class (primary label) as GIFs with their
 labels into OUT/gallery/ (``<code>_<i>.gif``: the arena, the held puck ringed, its trail, and
-the label, policy, task and the predicates that hold), for a person to check.
+the label, policy, task and the predicates that hold), for a person to check, and
+``gallery.png``, four frames of the first example of each class.
 ``--benchmark`` classifies ``--games`` games (the run's, repeated) and prints the time.
 
 No frames of Exp 2 are public, so the classifier's labels cannot be compared with the
@@ -52,6 +53,7 @@ HUMAN_TABLE = REPO / "docs" / "strategies" / "human_exp2.json"
 (shipped, so that the report needs no outside file)."""
 HUMAN_CSV = REPO.parent / "shared" / "human" / "exp2_strategy_codes.csv"
 GOALS = {"mass": "mass", "relationship": "force"}
+TASKS = ("mass", "force", "both")
 MASS_STRATEGIES = ("launching", "knocking", "throwing", "shaking")
 """The paper's mass-goal strategies: "throws, launches, shakes and knocks"."""
 POLICY_ORDER = ("random", "mlp", "mlp_target", "rqn", "belief", "belief+search", "eig",
@@ -194,7 +196,7 @@ def analyse(logs, cfg: S.StrategyConfig = S.StrategyConfig(), permutations: int 
     players = [x for x in POLICY_ORDER if x in set(player)] + sorted(set(player) - set(POLICY_ORDER))
     for pl in players:
         entry = {}
-        for tk in ("mass", "force"):
+        for tk in TASKS:
             m = (player == pl) & (task == tk)
             if not m.any():
                 continue
@@ -245,7 +247,7 @@ def analyse(logs, cfg: S.StrategyConfig = S.StrategyConfig(), permutations: int 
         result["policies"][pl] = entry
     # information per strategy-second, per task, pooled over policies and per policy
     info = {}
-    for tk in ("mass", "force"):
+    for tk in TASKS:
         m = task == tk
         if not m.any():
             continue
@@ -287,12 +289,12 @@ def claims(result: dict, alpha: float = 0.05) -> dict:
         out["encroach_more_on_force"][pl] = dict(
             **en, verdict="holds" if en["force"] > en["mass"] and en["p"] < alpha
             else "does not hold")
-    strategies = [c for c in S.PREDICATES]
+    strategies = list(S.PREDICATES)
     for tk, info in result.get("information", {}).items():
         rated = {c: info[c]["target_bits_per_s"] for c in strategies
                  if info[c]["target_bits_per_s"] is not None and info[c]["seconds"] >= 5}
-        if not rated:
-            continue
+        if tk not in ("mass", "force") or not rated or max(rated.values()) <= 0:
+            continue  # no goal of the paper's, or games without rewards (recordings)
         best = max(rated, key=rated.get)
         out["most_informative"][tk] = dict(strategy=best, target_bits_per_s=rated[best],
                                            rates=rated)
@@ -355,10 +357,14 @@ def markdown(result: dict, command: str = "", level: int = 1) -> str:
           "periods (primary labels: the first true predicate in the coders' order; `strict`: "
           "`multiple` where several hold), in %. The people's row is the coders' labels of Bramley "
           "et al.'s Exp 2 (no Exp 2 frames are public, so labels are compared as shares, not "
-          "period by period). TV: total variation distance to the people's shares.", ""]
+          "period by period). TV: total variation distance to the people's shares (per seed in "
+          "brackets, where there are several).", ""]
     letters = " | ".join(S.LETTERS)
-    for tk, goal in (("mass", "mass"), ("force", "force")):
-        L += [f"{H}# {tk.capitalize()} goal", "",
+    present = [t for t in TASKS if any(t in e for e in result["policies"].values())]
+    for tk in present:
+        goal = tk
+        L += [f"{H}# {tk.capitalize()} goal" if tk != "both" else
+              f"{H}# Both questions (games whose player was asked both, as in Exp 1)", "",
               f"| policy | games | periods / game | {letters} | TV | TV strict | watching |",
               "|---|---|---|" + "---|" * len(S.CODES) + "---|---|---|"]
         h = result["human"].get(goal)
@@ -369,9 +375,14 @@ def markdown(result: dict, command: str = "", level: int = 1) -> str:
             if tk not in e:
                 continue
             b = e[tk]
+            seeds = b.get("seeds", {})
+            tvs = [S.total_variation([v["shares"][c] for c in S.CODES],
+                                     [h["shares"][c] for c in S.CODES])
+                   for v in seeds.values()] if h and len(seeds) > 1 else []
+            spread = f" ({', '.join(f'{x:.2f}' for x in tvs)})" if tvs else ""
             L.append(f"| {pl} | {b['games']} | {b['periods_per_game']:.1f} | "
                      + " | ".join(_pct(b["shares"][c]) for c in S.CODES)
-                     + f" | {b.get('tv_to_people', float('nan')):.2f} | "
+                     + f" | {b.get('tv_to_people', float('nan')):.2f}{spread} | "
                      f"{b.get('tv_to_people_strict', float('nan')):.2f} | "
                      f"{_pct(b['watching_share'])} |")
         L += ["", f"Strategy events per game ({tk}): periods in which each predicate holds.", "",
@@ -381,7 +392,7 @@ def markdown(result: dict, command: str = "", level: int = 1) -> str:
                 L.append(f"| {pl} | " + " | ".join(f"{e[tk]['events_per_game'][c]:.2f}"
                                                    for c in S.PREDICATES) + " |")
         info = result.get("information", {}).get(tk)
-        if info:
+        if info and any((v["target_bits_per_s"] or 0) > 0 for v in info.values()):
             L += ["", f"Bits per second spent in each strategy ({tk} task, all policies "
                   "pooled; a strategy's time is its periods and their follow-through):", "",
                   "| strategy | seconds | target bits / s | mismatched bits / s |",
@@ -414,6 +425,15 @@ def markdown(result: dict, command: str = "", level: int = 1) -> str:
         a, b = c["mass_strategies_more_on_mass"][pl], c["encroach_more_on_force"][pl]
         L.append(f"| {pl} | {a['mass']:.3f} | {a['force']:.3f} | {a['p']:.3g} | {a['verdict']} | "
                  f"{b['mass']:.3f} | {b['force']:.3f} | {b['p']:.3g} | {b['verdict']} |")
+    L += ["", "Each predicate's events as a share of the game's periods, mass against force "
+          "(mean over games; permutation p):", "",
+          "| policy | " + " | ".join(S.PREDICATES[1:6]) + " |", "|---|" + "---|" * 5]
+    for pl, e in result["policies"].items():
+        t = e.get("mass_vs_force")
+        if t:
+            L.append(f"| {pl} | " + " | ".join(
+                f"{t['event_share'][c]['mass']:.2f} / {t['event_share'][c]['force']:.2f} "
+                f"(p {t['event_share'][c]['p']:.2g})" for c in S.PREDICATES[1:6]) + " |")
     L += ["", f"{H}# The paper's claims", ""]
     for tk in ("mass", "force"):
         ci = c["closest_to_people"].get(tk)
@@ -493,16 +513,30 @@ def distributions(logs, cfg: S.StrategyConfig, path: Path) -> dict:
     fig = Figure(figsize=(10, 5.5), dpi=100)
     FigureCanvasAgg(fig)
     q = {}
+    people = np.array([g.world != "paper" for g in logs])  # recorded and lab games
+    groups = [("agents (paper world)", ~people, "#7f7f7f"), ("people (recorded)", people,
+                                                             "#ff7f0e")]
     for i, (name, x, cuts, bins) in enumerate(panels):
         ax = fig.add_subplot(2, 3, i + 1)
+        who = (p.game[p.released] if i == 0 else wide.game if i == 3 else p.game)
+        for label, mask, colour in groups:
+            sel = mask[who] & np.isfinite(x)
+            if sel.any():
+                ax.hist(np.clip(x[sel], bins[0], bins[-1]), bins, color=colour, alpha=0.6,
+                        density=True, label=f"{label}, n = {int(sel.sum())}")
+        ax.legend(fontsize=5.5)
         x = x[np.isfinite(x)]
-        ax.hist(np.clip(x, bins[0], bins[-1]), bins, color="#7f7f7f")
         for c in cuts:
             ax.axvline(c, color="#d62728", lw=1.2)
         ax.set_title(name, fontsize=8)
         ax.tick_params(labelsize=7)
-        q[name] = dict(n=int(len(x)), quantiles={str(k): round(float(v), 3) for k, v in zip(
-            (5, 25, 50, 75, 90, 95), np.percentile(x, (5, 25, 50, 75, 90, 95)))} if len(x) else {})
+        q[name] = {}
+        for label, mask, _ in groups:
+            v = panels[i][1][mask[who] & np.isfinite(panels[i][1])]
+            q[name][label] = dict(n=int(len(v)), quantiles={
+                str(k): round(float(u), 3) for k, u in zip(
+                    (5, 25, 50, 75, 90, 95), np.percentile(v, (5, 25, 50, 75, 90, 95)))}
+                if len(v) else {})
     fig.subplots_adjust(hspace=0.45, wspace=0.3, left=0.06, right=0.98, top=0.93, bottom=0.07)
     atomic_write(path, lambda tmp: fig.savefig(tmp, format="png"))
     return q
@@ -516,14 +550,14 @@ def gallery(logs, cfg: S.StrategyConfig, n: int, out: Path, seed: int = 0,
     """N random periods of each primary class as GIFs in ``out``; the list of files."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.patches import Circle
+    from matplotlib.patches import Circle, Rectangle
 
     from experiments.render import PUCK_COLOURS, write_video
 
     p = S.classify(logs, cfg)
     rng = np.random.default_rng(seed)
     out.mkdir(parents=True, exist_ok=True)
-    written = []
+    written, sheet = [], []
     for code_i, code in enumerate(S.CODES):
         idx = np.flatnonzero(p.primary == code_i)
         if not len(idx):
@@ -548,8 +582,7 @@ def gallery(logs, cfg: S.StrategyConfig, n: int, out: Path, seed: int = 0,
                     ax.set_aspect("equal")
                     ax.set_xticks([])
                     ax.set_yticks([])
-                    ax.add_patch(__import__("matplotlib.patches", fromlist=["Rectangle"])
-                                 .Rectangle((0.2, 0.2), 5.6, 3.6, fill=False, lw=2))
+                    ax.add_patch(Rectangle((0.2, 0.2), 5.6, 3.6, fill=False, lw=2))
                     held = t <= int(p.release[i])
                     trail = g.pos[max(a, t - 20): t + 1]
                     for k in range(4):
@@ -568,9 +601,36 @@ def gallery(logs, cfg: S.StrategyConfig, n: int, out: Path, seed: int = 0,
                     yield np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
 
             path = out / f"{code}_{j}.gif"
-            write_video(path, frames(), fps)
+            if j == 0:  # the first example of each class also goes on the contact sheet
+                imgs = list(frames())
+                sheet.append((code, [imgs[k] for k in np.linspace(0, len(imgs) - 9, 4)
+                                     .astype(int)]))
+                write_video(path, iter(imgs), fps)
+            else:
+                write_video(path, frames(), fps)
             written.append(str(path))
+    if sheet:
+        _contact_sheet(sheet, out / "gallery.png")
     return written
+
+
+def _contact_sheet(rows, path: Path) -> None:
+    """One row of frames per class (code, [uint8 images]) as one PNG, atomically."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from experiments.runs import atomic_write
+
+    n_col = max(len(r[1]) for r in rows)
+    h, w = rows[0][1][0].shape[:2]
+    fig = Figure(figsize=(n_col * w / 100, len(rows) * h / 100), dpi=100)
+    FigureCanvasAgg(fig)
+    for i, (code, imgs) in enumerate(rows):
+        for j, img in enumerate(imgs):
+            ax = fig.add_axes((j / n_col, 1 - (i + 1) / len(rows), 1 / n_col, 1 / len(rows)))
+            ax.imshow(img)
+            ax.set_axis_off()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png"))
 
 
 # --- the reproduction's stage ----------------------------------------------------------
