@@ -50,7 +50,7 @@ def test_a_person_drags_a_puck_into_another_and_the_trial_is_stored(tmp_path):
     assert len(logs) == 1
     g = logs[0]
     assert g.n_frames == 241 and g.meta["complete"] and g.meta["answer"]["masses"]
-    assert 0 <= g.meta["confidence"] <= 100
+    assert 0 <= g.meta["confidence"]["mass"] <= 100 and g.meta["answers"]["mass"]
     assert not g.held[:20].any() and (g.held == 1).sum() > 20  # grabbed after the passive window
     assert g.button[g.held == 1].all()
     # the drag brought puck 1 into contact with puck 2
