@@ -64,3 +64,41 @@ def test_a_person_drags_a_puck_into_another_and_the_trial_is_stored(tmp_path):
     entropy = -(p * np.where(p > 0, lm, 0.0)).sum(-1) / np.log(2)
     assert entropy[0] - entropy[-1] > 0.0
     assert score.truth >= 0 and score.log_posterior[-1, score.truth] > score.log_posterior[0, score.truth]
+
+
+@pytest.mark.slow
+def test_a_page_open_through_a_server_kill_plays_the_trial_again(tmp_path):
+    """kill -9 of the server mid-trial, then a restart: the page's next upload is refused as
+    incomplete, the page says so and plays the same plan slot again, and that attempt commits."""
+    from playwright.sync_api import sync_playwright
+
+    from experiments.lab.browser import chromium, play_trial
+    study = study_file(tmp_path / "study.json", passive_frames=10, trial_frames=240)
+    db = tmp_path / "lab.sqlite"
+    rng = np.random.default_rng(1)
+    server = LabServer(db, study, log=tmp_path / "server.log").start()
+    try:
+        with sync_playwright() as pw:
+            browser = chromium(pw)
+            page = browser.new_page(viewport={"width": 900, "height": 720})
+            start_study(page, server.url)
+            page.wait_for_function("window.physimLab && window.physimLab.phase === 'interactive'",
+                                   timeout=30_000)
+            page.wait_for_function("window.physimLab.step > 80")  # a chunk is stored
+            server.stop(kill=True)
+            server.start()
+            page.wait_for_function("window.physimLab.phase === 'judgment'", timeout=60_000)
+            page.locator('#pw-judge input[name="m0"]').first.check()
+            for k in range(1, 4):
+                page.locator(f'#pw-judge input[name="m{k}"]').first.check()
+            page.locator("#pw-submit").click()
+            page.wait_for_function("window.physimLab.phase === 'restart' || "
+                                   "window.physimLab.phase === 'passive'", timeout=60_000)
+            play_trial(page, rng)
+            browser.close()
+    finally:
+        server.stop()
+    games = read_games(db, include_incomplete=True)
+    assert [(g.meta["trial_index"], g.meta["attempt"], g.meta["complete"]) for g in games] == \
+        [(0, 0, False), (0, 1, True)]
+    assert games[1].n_frames == 251 and 60 <= games[0].n_frames < 251

@@ -23,7 +23,8 @@
  *   max_steps_per_frame  steps one animation frame may run at most (default 30); past that the
  *                 world falls behind the wall clock
  * Data: done, trial_id, frames (rows), answer, confidence, frame_ms (intervals between animation
- * frames), steps_per_frame (histogram), rt_judgment_ms.
+ * frames), steps_per_frame (histogram), rt_judgment_ms; restart = true (and nothing else) when
+ * the server refused the trial as incomplete (it restarted mid-trial): play the slot again.
  */
 var jsPsychPuckWorld = (function (jspsych) {
   "use strict";
@@ -160,15 +161,30 @@ var jsPsychPuckWorld = (function (jspsych) {
             lab.phase = "judgment";
             draw(ctx, cfg, scale, s, cursor, 0, spec, "done");
             status.textContent = "Time is up";
+            // the server lost this attempt (it restarted mid-trial): end the trial with
+            // data.restart, and the next load_trial starts the same plan slot again
+            const lost = (e) => e && e.status === 409 && /incomplete/.test(e.message || "");
+            const restart = async (box) => {
+              box.innerHTML = "<p>The connection to the study was interrupted: this trial starts again.</p>";
+              await new Promise((r) => setTimeout(r, 2000));
+              lab.phase = "restart";
+              resolve({ done: false, restart: true, trial_id: trialId });
+            };
             this.judge(el.querySelector("#pw-judge"), spec, async (answer, confidence, rtMs) => {
               await chain;
+              if (lost(uploadError)) return restart(el.querySelector("#pw-judge"));
               if (uploadError) throw uploadError;
               const result = {
                 done: false, trial_id: trialId, frames: rows, answer, confidence, rt_judgment_ms: rtMs,
                 frame_ms: frameMs.slice(1), steps_per_frame: stepsHist,
                 screen: { width: screen.width, height: screen.height, dpr },
               };
-              if (trial.on_commit) await retrying(() => trial.on_commit(result, trialId));
+              try {
+                if (trial.on_commit) await retrying(() => trial.on_commit(result, trialId));
+              } catch (e) {
+                if (lost(e)) return restart(el.querySelector("#pw-judge"));
+                throw e;
+              }
               lab.phase = "committed";
               resolve(result);
             });

@@ -12,6 +12,7 @@
     const out = await r.json().catch(() => ({}));
     if (!r.ok) {
       const e = new Error(out.detail || `HTTP ${r.status}`);
+      e.status = r.status;
       e.fatal = r.status >= 400 && r.status < 500; // retrying a refusal cannot help
       throw e;
     }
