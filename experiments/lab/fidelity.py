@@ -10,6 +10,7 @@ database instead. It prints:
   each frame (``physim.step``, so a grab or a release inside a window is replayed where it
   happened); a window's error is the largest distance of any puck from the recorded frames.
   The share of windows within 1 cm, the median, p99 and max.
+* the same for the windows that hold a puck-puck collision or a wall contact.
 * drift: the whole trial from its start state with no resync: the largest distance over the
   trial and at its last frame (median and max over trials). Collisions make this chaotic, so
   it grows with the trial's length; it says how long a replay stays true without resync.
@@ -82,6 +83,24 @@ def _window_errors(games: list[GameLog], cfg, window: int) -> np.ndarray:
     return np.linalg.norm(pred - rec, axis=-1).max(axis=(0, 2))
 
 
+def window_contacts(games: list[GameLog], window: int = WINDOW) -> tuple[np.ndarray, np.ndarray]:
+    """Per window, in window_errors' order: (a puck-puck contact, a puck-wall contact) at any
+    of its recorded frames (centres within 2 r + 1 cm; a puck within r + 2 cm of a wall face)."""
+    pair, wall = [], []
+    for world in dict.fromkeys(g.world for g in games):
+        for g in (g for g in games if g.world == world):
+            cfg = world_of(g)
+            x0, x1, y0, y1 = cfg.interior
+            for t in range(0, g.n_frames - window, window):
+                p = g.pos[t:t + window + 1]
+                d = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1) + np.eye(4) * 9
+                pair.append(bool((d < 2 * cfg.radius + 0.01).any()))
+                gap = np.minimum.reduce([p[..., 0] - x0, x1 - p[..., 0], p[..., 1] - y0,
+                                         y1 - p[..., 1]])
+                wall.append(bool((gap < cfg.radius + 0.02).any()))
+    return np.asarray(pair), np.asarray(wall)
+
+
 def drift(game: GameLog) -> np.ndarray:
     """Largest puck distance (m) at every frame 1..T-1 of a replay from frame 0, no resync."""
     cfg = world_of(game)
@@ -148,6 +167,12 @@ def main(argv=None) -> None:
           f"of {WINDOW} frames from {db}")
     print(f"  windows within 1 cm: {np.mean(err < 0.01):.2%}; error median {np.median(err):.2e} m,"
           f" p99 {np.quantile(err, 0.99):.2e} m, max {err.max():.3e} m")
+    pair, wall = window_contacts(games)
+    for name, m in (("a puck-puck collision", pair), ("a wall contact", wall)):
+        if m.any():
+            print(f"  windows with {name}: {m.sum()} ({m.mean():.0%}); within 1 cm "
+                  f"{np.mean(err[m] < 0.01):.2%}, p99 {np.quantile(err[m], 0.99):.2e} m, "
+                  f"max {err[m].max():.3e} m")
     d = [drift(g) for g in games]
     dmax, dend = np.array([x.max() for x in d]), np.array([x[-1] for x in d])
     print(f"  whole-trial drift (no resync, {games[0].n_frames} frames): largest distance "
