@@ -167,3 +167,39 @@ def test_frame_csv_round_trip_and_scoring_table(tmp_path):
     (tmp_path / "gap.csv").write_text("\n".join(text[:3] + text[4:]))
     with pytest.raises(ValueError, match="consecutive"):
         read_csv_logs(tmp_path / "gap.csv")
+
+
+def test_human_benchmark_tables_from_game_arrays():
+    """The benchmark's bookkeeping on made-up game arrays (no physics): answers, bits at
+    5/10/30 s, accuracy against the people's, and the people's rows of the same trials."""
+    from experiments import human_benchmark as hb
+
+    n, steps = 3, bramley.N_ACTIONS
+    frames = hb.PASSIVE_FRAMES + 40 * np.arange(steps + 1)
+    lq = np.log(np.full((n, steps + 1, 3), 1 / 3))
+    truth = np.array([1, 2, 0])
+    lq[0, 10:] = np.log([0.01, 0.98, 0.01])     # right from row 10 (440 frames, 7.3 s)
+    lq[1, :] = np.log(1 / 3)                       # nothing learned: argmax 0, wrong
+    lq[2, 20:] = np.log([0.98, 0.01, 0.01])      # certain from row 20 (840 frames)
+    games = dict(log_mass=lq, log_force=lq, target_bits=np.zeros((n, steps)),
+                 mismatched_bits=np.full((n, steps), 0.01), frames=frames,
+                 truth_mass=truth, truth_force=truth)
+    trials = bramley.conditions("test")
+    rows = hb.game_rows("random", "mass", 0, games, trials.participant, trials.world_id)
+    assert [r["correct"] for r in rows] == [1, 0, 1]
+    assert rows[0]["answer"] == "same" and rows[2]["answer"] == "A" and rows[1]["truth"] == "B"
+    h = lambda p: -sum(x * math.log2(x) for x in p)  # noqa: E731
+    gain = math.log2(3) - h([0.98, 0.01, 0.01])
+    assert rows[0]["bits_5s"] == 0 and rows[0]["bits_10s"] == pytest.approx(gain, rel=1e-6)
+    assert rows[2]["bits_10s"] == 0 and rows[2]["bits_30s"] == pytest.approx(gain, rel=1e-6)
+    assert rows[0]["mismatched_bits_30s"] == pytest.approx(0.01 * steps)
+    assert rows[0]["correct_over_time"][9] == 0 and rows[0]["correct_over_time"][10] == 1
+    people = hb.people_rows(3)
+    assert [len(people[q]) for q in ("mass", "force")] == [3, 3]
+    table = hb.summarise(rows, 3)
+    a = table["mass"]["agents"]["random"]
+    assert a["n"] == 3 and a["accuracy"] == pytest.approx(2 / 3)
+    p_acc = np.mean([c for _, _, c in people["mass"]])
+    assert table["mass"]["people"]["accuracy"] == pytest.approx(p_acc)
+    assert 0 < a["fisher_p_vs_people"] <= 1
+    assert "| mass | random | 3 | 0.67 |" in hb.markdown(table)
