@@ -21,7 +21,8 @@ controller, ``agents.mouse.scripted``, deterministic) and ``mouse_random`` (unif
 actions; 3 seeds). ``--run RUN ...`` adds trained runs (``experiments.train`` or
 ``experiments.train_mouse`` with ``--set hypotheses=bramley2018``; a Q-network's greedy
 policy, or the mouse PPO's), each named by its model and pooled over the runs given, one
-seed each. Writes ``DIR/games.jsonl`` (one row per game, written as each agent
+seed each. ``--resume`` keeps the games already in ``DIR/games.jsonl`` and plays the rest.
+Writes ``DIR/games.jsonl`` (one row per game, written as each agent
 finishes), ``DIR/human_benchmark.json`` (the table), ``DIR/human_benchmark.md`` and
 ``DIR/human_benchmark.png``.
 """
@@ -271,6 +272,31 @@ def figure(rows: list, table: dict, path: str) -> None:
     os.replace(path + ".tmp.png", path)
 
 
+def read_rows(path, n_games: int) -> list:
+    """The whole (agent, question, seed) groups of a games.jsonl (a group cut short by a
+    crash is dropped and played again); SystemExit if its games differ from ``n_games``."""
+    if not os.path.exists(path):
+        return []
+    rows = []
+    with open(path) as f:
+        for line in f:
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                break  # a line cut short by a crash
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r["agent"], r["question"], r["seed"]), []).append(r)
+    kept = [r for g in groups.values() if len(g) == n_games for r in g]
+    if any(len(g) > n_games for g in groups.values()):
+        raise SystemExit(f"{path} holds more than {n_games} games per agent: not this --games")
+    with open(path + ".tmp", "w") as f:
+        for r in kept:
+            f.write(json.dumps(r) + "\n")
+    os.replace(path + ".tmp", path)
+    return kept
+
+
 def _write_json(path, obj):
     with open(path + ".tmp", "w") as f:
         json.dump(obj, f, indent=1)
@@ -287,6 +313,8 @@ def main(argv=None):
     ap.add_argument("--planner-candidates", type=int, default=8)
     ap.add_argument("--run", nargs="*", default=[], metavar="RUN",
                     help="trained runs on hypotheses=bramley2018 to add")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep DIR/games.jsonl's games and play only what it lacks")
     args = ap.parse_args(argv)
     agents = [a for a in args.agents.split(",") if a]
     bad = [a for a in agents if a not in AGENTS]
@@ -299,31 +327,30 @@ def main(argv=None):
     runs = [load_run(d) for d in args.run]
     os.makedirs(args.out, exist_ok=True)
     trials = bramley.conditions("test")
-    rows = []
     jsonl = os.path.join(args.out, "games.jsonl")
-    open(jsonl, "w").close()
-    for agent in agents:
-        seeds = range(args.seeds) if agent in ("random", "mouse_random") else (0,)
-        for q in QUESTIONS:
-            for seed in seeds:
-                t0 = time.time()
-                games = play_agent(agent, q, seed, args.games, args.planner_top_k,
-                                   args.planner_candidates)
-                new = game_rows(agent, q, seed, games, trials.participant, trials.world_id)
-                rows.extend(new)
-                with open(jsonl, "a") as f:
-                    for r in new:
-                        f.write(json.dumps(r) + "\n")
-                print(json.dumps(dict(agent=agent, question=q, seed=seed, games=len(new),
-                                      accuracy=float(np.mean([r["correct"] for r in new])),
-                                      seconds=round(time.time() - t0, 1))), flush=True)
-    for agent, kind, obs, policy, seed, task in runs:  # a run plays the question it learned
-        games = play_agent(agent, task, seed, args.games, run=(kind, obs, policy))
-        new = game_rows(agent, task, seed, games, trials.participant, trials.world_id)
+    rows = read_rows(jsonl, args.games) if args.resume else []
+    if not args.resume:
+        open(jsonl, "w").close()
+    done = {(r["agent"], r["question"], r["seed"]) for r in rows}
+    jobs = [(agent, q, seed, None) for agent in agents for q in QUESTIONS
+            for seed in (range(args.seeds) if agent in ("random", "mouse_random") else (0,))]
+    # a trained run plays the question it learned
+    jobs += [(agent, task, seed, (kind, obs, policy))
+             for agent, kind, obs, policy, seed, task in runs]
+    for agent, q, seed, run in jobs:
+        if (agent, q, seed) in done:
+            continue
+        t0 = time.time()
+        games = play_agent(agent, q, seed, args.games, args.planner_top_k,
+                           args.planner_candidates, run=run)
+        new = game_rows(agent, q, seed, games, trials.participant, trials.world_id)
         rows.extend(new)
         with open(jsonl, "a") as f:
             for r in new:
                 f.write(json.dumps(r) + "\n")
+        print(json.dumps(dict(agent=agent, question=q, seed=seed, games=len(new),
+                              accuracy=float(np.mean([r["correct"] for r in new])),
+                              seconds=round(time.time() - t0, 1))), flush=True)
     table = summarise(rows, args.games)
     _write_json(os.path.join(args.out, "human_benchmark.json"),
                 dict(games=args.games, seeds=args.seeds, planner_top_k=args.planner_top_k,
