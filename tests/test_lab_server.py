@@ -292,3 +292,33 @@ def test_the_command_line_refuses_a_bad_study_and_exports_a_database(lab, tmp_pa
     assert len(trials) == 2 and pid in trials[1] and len(frames) == 1 + 36
     with pytest.raises(SystemExit):
         main(["export", "--db", str(tmp_path / "missing.sqlite"), "--out", str(tmp_path)])
+
+
+def test_progress_and_one_trial_for_the_researcher(lab):
+    client, store, _ = lab
+    auth, pid = join(client)
+    assert client.get("/api/me", headers=auth).json() == {"participant": pid, "done": 0,
+                                                          "n_trials": 2}
+    tr = play(client, auth)
+    assert client.get("/api/me", headers=auth).json()["done"] == 1
+    h = {"Authorization": f"Bearer {RT}"}
+    one = client.get(f"/api/admin/trials/{tr['id']}", headers=h).json()
+    assert one["status"] == "complete" and len(one["frames"]) == 36 and one["participant"] == pid
+    assert client.get("/api/admin/trials/999", headers=h).status_code == 404
+    r = client.get(f"/api/admin/trials/{tr['id']}/scores", headers=h)
+    assert r.status_code == 404 and "score_humans" in r.json()["detail"]
+
+
+def test_the_replay_hook_serves_the_scorers_rows_of_one_trial(tmp_path):
+    scores = tmp_path / "scores"
+    scores.mkdir()
+    (scores / "windows.csv").write_text("game,frame,mass_entropy\nlab:1,0,5.0\nlab:1,10,4.5\n"
+                                        "lab:2,0,5.0\n")
+    app = create_app(tmp_path / "lab.sqlite", parse_study(SHORT), RT, scores_dir=scores)
+    with TestClient(app) as client:
+        h = {"Authorization": f"Bearer {RT}"}
+        rows = client.get("/api/admin/trials/1/scores", headers=h).json()["rows"]
+        assert [r["frame"] for r in rows] == ["0", "10"] and rows[1]["mass_entropy"] == "4.5"
+        r = client.get("/api/admin/trials/3/scores", headers=h)
+        assert r.status_code == 404 and "no rows of trial 3" in r.json()["detail"]
+        assert client.get("/api/admin/trials/1/scores").status_code == 401

@@ -235,8 +235,8 @@ def create_app(db_path, study: Study, researcher_token: Optional[str] = None,
     @app.get("/api/me")
     def me(request: Request):
         p = participant(request)
-        done = sum(1 for t in store.trials("complete") if t["participant_id"] == p["id"])
-        return {"participant": p["pid"], "done": done, "n_trials": study.n_trials}
+        return {"participant": p["pid"], "done": store.n_complete(p["id"]),
+                "n_trials": study.n_trials}
 
     @app.get("/api/next")
     def next_trial(request: Request):
@@ -314,7 +314,7 @@ def create_app(db_path, study: Study, researcher_token: Optional[str] = None,
     @app.get("/api/admin/trials/{trial_id}")
     def one_trial(trial_id: int, request: Request):
         researcher(request)
-        t = next((t for t in store.trials() if t["id"] == trial_id), None)
+        t = store.trial(trial_id)
         if t is None:
             bad(f"no trial {trial_id}", 404)
         fr = store.frames(trial_id)

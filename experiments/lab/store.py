@@ -278,18 +278,33 @@ class Store:
             return np.zeros((0, N_COLUMNS))
         return np.concatenate([np.frombuffer(r["data"], "<f8").reshape(-1, N_COLUMNS) for r in rows])
 
-    def trials(self, status=None) -> list[dict]:
-        """Every trial (or those of one status) with its participant's pid, study, plan spec,
-        browser and seed, ordered by trial id. No recruitment IDs."""
+    def trials(self, status=None, where=None) -> list[dict]:
+        """Every trial (or those of one status; ``where``: one more (SQL, value) condition)
+        with its participant's pid, study, plan spec, browser and seed, ordered by trial id.
+        No recruitment IDs."""
         q = ("SELECT t.*, p.spec, q.pid, q.study, q.seed, q.browser FROM trials t "
              "JOIN plan p ON p.participant_id = t.participant_id AND p.idx = t.idx "
-             "JOIN participants q ON q.id = t.participant_id")
-        args = ()
+             "JOIN participants q ON q.id = t.participant_id WHERE 1")
+        args = []
         if status is not None:
-            q += " WHERE t.status = ?"
-            args = (status,)
+            q += " AND t.status = ?"
+            args.append(status)
+        if where is not None:
+            q += " AND " + where[0]
+            args.append(where[1])
         with self.reader() as db:
             return [dict(r) for r in db.execute(q + " ORDER BY t.id", args).fetchall()]
+
+    def n_complete(self, participant_id: int) -> int:
+        """How many of the participant's plan slots hold a committed trial."""
+        with self.reader() as db:
+            return db.execute("SELECT COUNT(*) FROM trials WHERE participant_id = ? AND "
+                              "status = 'complete'", (participant_id,)).fetchone()[0]
+
+    def trial(self, trial_id: int):
+        """One trial as a row of ``trials()`` (any status), or None."""
+        rows = self.trials(where=("t.id = ?", trial_id))
+        return rows[0] if rows else None
 
     def counts(self) -> dict:
         with self.reader() as db:
