@@ -1,7 +1,7 @@
 """Games of any policy as frame logs (:class:`physim.gamelog.GameLog`), by replaying their
 controls through the physics.
 
-    python -m experiments.gamelogs DIR [DIR ...]
+    python -m experiments.gamelogs DIR [DIR ...] [--task T] [--player NAME] [--check K]
 
 A discrete game is its condition's start state, the passive window (the environment's T
 frames, 40 by default, nothing held), then each action's T frames (the puck ``a % 5`` held, the cursor on the action's eased path
@@ -23,7 +23,9 @@ of each action's or window's first state), ``frames`` (its length), ``target_bit
 ``eval.jsonl`` (a discrete game's actions are exact there; a mouse game's velocities are
 rounded to 4 decimals, so its replay is close to, not exactly, the game played). The command
 writes ``DIR/games.npz`` for each DIR holding an ``eval.jsonl`` and a ``config.json``, or
-whose games a ``--model`` evaluation wrote (it reads ``DIR/eval.jsonl`` with ``--task``).
+whose games a ``--model`` evaluation wrote (it reads ``DIR/eval.jsonl`` with ``--task``);
+``--check K`` also plays the first K discrete games through ``PhysimEnv.step`` again and
+prints the largest position and speed difference from the replay (:func:`check_replay`).
 """
 
 from __future__ import annotations
@@ -317,6 +319,26 @@ def write_games(path: Path, logs) -> None:
     save_logs(path, logs)
 
 
+def check_replay(env, rows, logs, n_games: int = 2) -> dict:
+    """The first ``n_games`` discrete games of ``rows`` (eval.jsonl) played again through
+    ``env.step`` action by action: the largest difference of the pucks' positions (m) and
+    speeds (m/s) between the environment's observations and the replayed ``logs``."""
+    step = jax.jit(env.step)
+    err_pos, err_speed = 0.0, 0.0
+    for row, log in list(zip(rows, logs))[:n_games]:
+        state = env.reset_to(int(row["condition"]))
+        obs = [np.asarray(state.info["observation"])]
+        for a in row["actions"]:
+            state = step(state, int(a))
+            obs.append(np.asarray(state.info["observation"]))
+        obs = np.concatenate(obs)                                         # [T, 4, 4]
+        err_pos = max(err_pos, float(np.abs(obs[..., 2:4] - log.pos[1:]).max()))
+        err_speed = max(err_speed, float(np.abs(obs[..., 0] - np.linalg.norm(log.vel[1:],
+                                                                              axis=-1)).max()))
+    return dict(games=min(n_games, len(rows)), max_position_error_m=err_pos,
+                max_speed_error_m_s=err_speed)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.gamelogs",
                                  description="Write DIR/games.npz from DIR/eval.jsonl by "
@@ -328,7 +350,12 @@ def main(argv=None) -> int:
     ap.add_argument("--mouse", action="store_true",
                     help="the games are mouse games (default: read from config.json or rows)")
     ap.add_argument("--split", choices=("train", "test"), default="test")
+    ap.add_argument("--check", type=int, metavar="K", default=0,
+                    help="also play the first K discrete games through the environment and "
+                         "print the largest difference from the replay")
     args = ap.parse_args(argv)
+    if args.check < 0:
+        ap.error("--check K needs K >= 0")
     from experiments import runs
 
     for d in args.dirs:
@@ -359,8 +386,11 @@ def main(argv=None) -> int:
             env = PhysimEnv(task, split=args.split)
             logs = discrete_logs(env, games, conds, player, meta)
         write_games(d / GAMES_FILE, logs)
-        print(json.dumps(dict(dir=str(d), player=player, task=task, games=len(logs),
-                              frames=int(sum(g.n_frames for g in logs)))))
+        line = dict(dir=str(d), player=player, task=task, games=len(logs),
+                    frames=int(sum(g.n_frames for g in logs)))
+        if args.check and not mouse:
+            line["check"] = check_replay(env, rows, logs, args.check)
+        print(json.dumps(line))
     return 0
 
 

@@ -385,6 +385,15 @@ def markdown(result: dict, command: str = "", level: int = 1) -> str:
                      + f" | {b.get('tv_to_people', float('nan')):.2f}{spread} | "
                      f"{b.get('tv_to_people_strict', float('nan')):.2f} | "
                      f"{_pct(b['watching_share'])} |")
+        L += ["", f"Share of control time ({tk}, %; a period's frames, primary labels):", "",
+              f"| policy | {letters} |", "|---|" + "---|" * len(S.CODES)]
+        if h and "time_shares" in h:
+            L.append("| **people (coders' onset to offset)** | "
+                     + " | ".join(_pct(h["time_shares"][c]) for c in S.CODES) + " |")
+        for pl, e in result["policies"].items():
+            if tk in e:
+                L.append(f"| {pl} | " + " | ".join(_pct(e[tk]["time_shares"][c])
+                                                   for c in S.CODES) + " |")
         L += ["", f"Strategy events per game ({tk}): periods in which each predicate holds.", "",
               "| policy | " + " | ".join(S.LETTERS[:7]) + " |", "|---|" + "---|" * 7]
         for pl, e in result["policies"].items():
