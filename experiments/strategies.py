@@ -1,7 +1,7 @@
 """Strategies as measurements: the classifier of :mod:`physim.strategies` on every game of a
 run, against the people of Bramley et al. (2018).
 
-    python -m experiments.strategies --run DIR [--out OUT] [--permutations N]
+    python -m experiments.strategies --run DIR [--out OUT] [--permutations N] [--no-grain]
     python -m experiments.strategies --run DIR --gallery N [--out OUT] [--seed S]
     python -m experiments.strategies --run DIR --benchmark [--games 1000]
 
@@ -17,7 +17,10 @@ imported human games are GameLogs too), groups the games by ``player`` and ``tas
   per second spent in each strategy (each action's or window's reward spread over its
   frames; a strategy's frames are its periods and their follow-through); the people's
   shares (the coders' labels of Exp 2, :func:`human_shares`) with the total variation
-  distance of every policy's mix to theirs; and the verdict on each of the paper's claims;
+  distance of every policy's mix to theirs; the agreement of the discrete games' labels with
+  the same games at the mouse grain (:func:`grain_agreement`; not with ``--no-grain``); the
+  verdict on each of the paper's claims; and, for games whose player was asked both
+  questions (the recorded Exp 1 trials), their own table;
 * ``strategies.md``: the same as tables; ``strategies.png``: the mixes beside the people's;
   ``distributions.png``: the quantities the thresholds cut, over all periods, with the cuts.
 

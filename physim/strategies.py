@@ -4,8 +4,10 @@ Bramley et al. (2018) had coders label every control period (one grab to its rel
 their Exp 2 by hand. This module labels the periods of any :class:`physim.gamelog.GameLog`
 (agents' games, browser games, imported recordings) by measurable quantities, so that the
 same classifier counts strategies for every player. It is pure numpy, batched over games:
-:func:`stack_logs` pads G games into [G, T] arrays and :func:`classify` works on those
-arrays with no Python loop over games or periods.
+:func:`stack_logs` pads G games into [G, T] arrays, and :func:`classify` lays their valid
+frames end to end and computes every quantity as a vectorised reduction over them, with no
+Python loop over games or periods (1,000 games in about a second on two cores:
+``python -m experiments.strategies --run DIR --benchmark``).
 
 **Periods.** ``ctl[t] = held[t - 1]`` (``ctl[0] = 0``) is the puck whose control produced
 state t. A period is a maximal run of frames a..b with ``ctl == k > 0``: the puck is grabbed
@@ -223,23 +225,23 @@ def classify(logs, cfg: StrategyConfig = StrategyConfig()) -> Periods:
         raise ValueError(f"cfg must be a StrategyConfig, got {type(cfg).__name__}")
     s = logs if isinstance(logs, Stacked) else stack_logs(logs)
     g_count, t_max = s.held.shape
-    n_flat = g_count * t_max
-    held = np.where(s.valid, s.held, 0).astype(np.int64)               # [G, T]
-    ctl = np.zeros_like(held)
-    ctl[:, 1:] = held[:, :-1]
-    ctl = np.where(s.valid, ctl, 0)
-    pos = s.pos.reshape(n_flat, N_PUCKS, 2).astype(np.float64)
-    vel = s.vel.reshape(n_flat, N_PUCKS, 2).astype(np.float64)
-    c = ctl.reshape(-1)
-    h = held.reshape(-1)
-    game_of = np.repeat(np.arange(g_count), t_max)
+    # the valid frames of all games, one after another (row-major: game by game)
+    game_of, frame_of = np.nonzero(s.valid)                             # [N] each
+    n_flat = len(game_of)
+    h = s.held[s.valid].astype(np.int64)                                # [N]
+    c = np.concatenate([[0], h[:-1]])                                   # ctl: held one frame back
+    c[frame_of == 0] = 0
+    pos = s.pos[s.valid]                                                # [N, 4, 2] float32
+    vel = s.vel[s.valid]
     targets = s.targets[game_of]                                        # [N, 4]
-    last_frame = (s.n_frames - 1)[game_of] + game_of * t_max           # flat index, [N]
+    offsets = np.concatenate([[0], np.cumsum(s.n_frames)])
+    last_frame = offsets[game_of + 1] - 1                               # flat index, [N]
 
     # pairwise gaps (centre distance - 2 radii), inf on the diagonal: [N, 4, 4]
-    d = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1) - 2 * cfg.radius
+    diff = pos[:, :, None, :] - pos[:, None, :, :]
+    d = np.sqrt(np.einsum("nijk,nijk->nij", diff, diff)) - np.float32(2 * cfg.radius)
     d[:, np.arange(N_PUCKS), np.arange(N_PUCKS)] = np.inf
-    speed = np.linalg.norm(vel, axis=-1)                                # [N, 4]
+    speed = np.sqrt(np.einsum("nij,nij->ni", vel, vel))                 # [N, 4]
 
     # periods: maximal runs of ctl == k > 0 (runs never cross games: ctl[:, 0] = 0)
     prev = np.concatenate([[0], c[:-1]])
@@ -373,15 +375,16 @@ def classify(logs, cfg: StrategyConfig = StrategyConfig()) -> Periods:
     owner = np.where(follow, follow_owner, owner)
     frame_label = np.where(owner >= 0, primary[np.maximum(owner, 0)] if n_p else WATCHING,
                            WATCHING).astype(np.int8)
-    frame_label = np.where(s.valid.reshape(-1), frame_label, PAD).reshape(g_count, t_max)
+    out_label = np.full((g_count, t_max), PAD, np.int8)
+    out_label[game_of, frame_of] = frame_label
 
-    to_game = lambda a: a - game * t_max  # noqa: E731  (flat index -> frame of its game)
+    to_game = lambda a: frame_of[a]  # noqa: E731  (flat index -> frame of its game)
     return Periods(game=game, puck=k + 1, grab=to_game(grab), release=to_game(rel),
                    frames=stops - starts + 1, label=label, primary=primary, flags=flags, released=released,
                    grab_speed=grab_speed, release_speed=release_speed, min_gap=min_gap,
                    start_gap=start_gap, reversals=reversals, speed_ratio=ratio,
                    first_contact_s=first_contact, away=away, target_held=target_held,
-                   frame_label=frame_label.astype(np.int8))
+                   frame_label=out_label)
 
 
 def period_shares(label, weights=None, n_labels: int = len(CODES)) -> np.ndarray:
