@@ -12,7 +12,9 @@ it through another puck and lets go, again and again. Answers are random valid o
 
 ``--pace realtime`` sends a chunk per 60 frames' worth of wall time (1 s), as a page does;
 ``--pace fast`` (default) sends them back to back. ``--trials K`` stops each bot after K trials.
-It prints the trials committed, the chunks sent, the p50 / p99 upload latency seen by the bots
+A broken connection is retried (about 20 s); a trial the server refuses as incomplete (it
+restarted mid-trial) is played again from ``/api/next``, as the page does. It prints the trials
+committed, the chunks sent, the p50 / p99 upload latency seen by the bots
 and the server's own time on each upload (its ``Server-Timing`` header), and exits 1 if any
 request failed.
 """
@@ -34,6 +36,7 @@ from physim.mouse import MAX_CURSOR_SPEED
 
 WINDOW = 10
 CHUNK = 60
+RETRIES = 12  # a broken connection is retried for about 20 s (a server restarting)
 LOW, HIGH = np.array([0.25, 0.25]), np.array([5.75, 3.75])
 
 
@@ -129,6 +132,10 @@ class Failed(Exception):
     """A request the server refused, or that could not be sent after retries."""
 
 
+class Lost(Exception):
+    """The server marked the trial incomplete (it restarted mid-trial)."""
+
+
 def random_answer(spec: dict, rng) -> dict:
     if spec["question"] == "ab":
         return {"choice": str(rng.choice(spec["choices"]))}
@@ -145,17 +152,19 @@ async def bot(url: str, i: int, args, stats: dict, transport=None) -> None:
         async def call(method, path, **kw):
             """One request, retried on a broken connection (uploads and commits may be sent
             again unchanged); a refusal is recorded and ends this bot."""
-            for attempt in range(5):
+            for attempt in range(RETRIES):
                 t0 = time.perf_counter()
                 try:
                     r = await client.request(method, path, **kw)
                     break
                 except httpx.TransportError as e:
                     stats["retries"] += 1
-                    if attempt == 4:
+                    if attempt == RETRIES - 1:
                         raise Failed(f"bot {i} {method} {path}: {e!r}") from None
-                    await asyncio.sleep(0.5 * (attempt + 1))
+                    await asyncio.sleep(min(2.0, 0.5 * (attempt + 1)))
             dt = time.perf_counter() - t0
+            if r.status_code == 409 and "incomplete" in r.text:
+                raise Lost(r.json()["detail"])
             if r.status_code >= 400:
                 raise Failed(f"bot {i} {method} {path}: {r.status_code} {r.text[:200]}")
             timing = r.headers.get("server-timing", "")
@@ -176,18 +185,23 @@ async def bot(url: str, i: int, args, stats: dict, transport=None) -> None:
                     break
                 tr = nxt["trial"]
                 rows = await asyncio.to_thread(simulate, tr["spec"], policy, cfg)
-                for seq, start in enumerate(range(0, len(rows), CHUNK)):
-                    body = {"seq": seq, "start": start, "frames": rows[start:start + CHUNK].tolist()}
-                    _, dt = await call("POST", f"/api/trials/{tr['id']}/frames", json=body,
-                                       headers=auth)
-                    stats["latency"].append(dt)
-                    stats["upload_server"].append(stats["server"][-1])
-                    if args.pace == "realtime":
-                        await asyncio.sleep(CHUNK / 60.0)
-                await call("POST", f"/api/trials/{tr['id']}/commit", headers=auth, json={
-                    "n_frames": len(rows), "answer": random_answer(tr["spec"], rng),
-                    "confidence": int(rng.integers(0, 101)),
-                    "client": {"bot": args.policy}})
+                try:
+                    for seq, start in enumerate(range(0, len(rows), CHUNK)):
+                        body = {"seq": seq, "start": start,
+                                "frames": rows[start:start + CHUNK].tolist()}
+                        _, dt = await call("POST", f"/api/trials/{tr['id']}/frames", json=body,
+                                           headers=auth)
+                        stats["latency"].append(dt)
+                        stats["upload_server"].append(stats["server"][-1])
+                        if args.pace == "realtime":
+                            await asyncio.sleep(CHUNK / 60.0)
+                    await call("POST", f"/api/trials/{tr['id']}/commit", headers=auth, json={
+                        "n_frames": len(rows), "answer": random_answer(tr["spec"], rng),
+                        "confidence": int(rng.integers(0, 101)),
+                        "client": {"bot": args.policy}})
+                except Lost:  # the server restarted mid-trial: play the slot again, as a page
+                    stats["restarted"] += 1
+                    continue
                 played += 1
                 stats["trials"] += 1
         except Failed as e:
@@ -197,7 +211,7 @@ async def bot(url: str, i: int, args, stats: dict, transport=None) -> None:
 async def run(args, transport=None) -> dict:
     """All bots at once; ``transport``: an httpx transport (an in-process app in tests)."""
     stats = {"trials": 0, "latency": [], "server": [], "upload_server": [], "errors": [],
-             "retries": 0}
+             "retries": 0, "restarted": 0}
     await asyncio.gather(*(bot(args.url.rstrip("/"), i, args, stats, transport)
                            for i in range(args.participants)))
     return stats
@@ -226,7 +240,8 @@ def main(argv=None) -> None:
     lat = np.asarray(stats["latency"]) * 1000
     print(f"{args.participants} bots ({args.policy}, {args.pace}): {stats['trials']} trials "
           f"committed, {len(lat)} chunks in {time.time() - t0:.1f} s, {stats['retries']} "
-          f"requests sent again after a broken connection")
+          f"requests sent again after a broken connection, {stats['restarted']} trials played "
+          f"again after the server lost them")
     if len(lat):
         print(f"  upload latency (request to response, at the bots) p50 {np.median(lat):.1f} ms, "
               f"p99 {np.quantile(lat, 0.99):.1f} ms, max {lat.max():.1f} ms")
