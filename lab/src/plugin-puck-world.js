@@ -148,7 +148,9 @@ var jsPsychPuckWorld = (function (jspsych) {
           if (k === trial.max_steps_per_frame) acc = 0; // fell behind: do not catch up in a burst
           stepsHist[k] = (stepsHist[k] || 0) + 1;
           lab.phase = n < spec.passive_frames ? "passive" : "interactive";
-          status.textContent = n < spec.passive_frames ? "Watch" : "Grab a puck: hold the button down over it";
+          status.textContent = n < spec.passive_frames ? "Watch"
+            : held > 0 ? `Holding ${spec.question === "ab" ? (["A", "B"][held - 1] || "a grey puck") : "puck " + held}`
+              : "Grab a puck: hold the button down over it";
           bar.style.width = `${(100 * n) / total}%`;
           draw(ctx, cfg, scale, s, cursor, held, spec, lab.phase);
           if (n >= total) {
