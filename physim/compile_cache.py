@@ -13,10 +13,16 @@ Where the cache lives, in order:
 
 A folder set with ``jax.config.update("jax_compilation_cache_dir", ...)`` before physim is
 imported is kept as it is.
+
+``$PHYSIM_COMPILE_LOG`` (a file path), if set, makes every process that imports physim
+append one JSON line per XLA compile (or persistent-cache load) to that file: ``{"pid", "fun_name", "seconds"}``
+(:func:`log_compiles`). ``python -m experiments.dev.compile_cost --command ...`` sets it to
+count the distinct programs a command compiles, its worker processes included.
 """
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import Optional
@@ -37,6 +43,31 @@ def cache_dir(environ=None) -> Optional[Path]:
         return None if setting.strip().lower() in OFF + ("",) else Path(setting).expanduser()
     base = env.get("XDG_CACHE_HOME") or str(Path("~/.cache").expanduser())
     return Path(base) / "physim" / "jax"
+
+
+_LOGGING = []
+
+
+def log_compiles(path) -> None:
+    """Append a JSON line ``{"pid", "fun_name", "seconds"}`` to ``path`` for every backend
+    compile in this process from now on (JAX's backend-compile event, which also covers a
+    program loaded from the persistent cache: turn the cache off to count compiles).
+    Idempotent per path."""
+    from jax._src import dispatch, monitoring
+
+    path = str(path)
+    if path in _LOGGING:
+        return
+    _LOGGING.append(path)
+
+    def listener(event, duration, **kwargs):
+        if event != dispatch.BACKEND_COMPILE_EVENT:
+            return
+        with open(path, "a") as f:
+            f.write(json.dumps(dict(pid=os.getpid(), fun_name=str(kwargs.get("fun_name", "")),
+                                    seconds=round(float(duration), 4))) + "\n")
+
+    monitoring.register_event_duration_secs_listener(listener)
 
 
 def enable(environ=None) -> Optional[Path]:

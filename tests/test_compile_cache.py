@@ -50,3 +50,12 @@ def test_a_second_process_loads_what_the_first_compiled(tmp_path):
     assert sorted(p.name for p in folder.iterdir()) == kept  # loaded, nothing new compiled
     off = _child({**env, "PHYSIM_COMPILE_CACHE": "off"})
     assert off["dir"] is None and off["x"] == first["x"]
+
+
+def test_the_compile_log_names_each_compile(tmp_path):
+    log = tmp_path / "compiles.jsonl"
+    _child({"PHYSIM_COMPILE_CACHE": "off", "PHYSIM_COMPILE_LOG": str(log)})
+    rows = [json.loads(line) for line in log.read_text().splitlines()]
+    assert rows and all(set(r) == {"pid", "fun_name", "seconds"} for r in rows)
+    assert any("lambda" in r["fun_name"] for r in rows) and all(r["seconds"] >= 0 for r in rows)
+    assert len({r["pid"] for r in rows}) == 1

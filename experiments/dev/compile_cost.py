@@ -1,6 +1,14 @@
-"""Compile time and size of the environment's step program, and its run time, as JSON.
+"""Compile time and size of the environment's step program, and its run time, as JSON; or the
+distinct programs any command compiles.
 
     python -m experiments.dev.compile_cost [--repeats 7]
+    python -m experiments.dev.compile_cost --command experiments.reproduce --quick --out DIR
+
+With ``--command MODULE ARGS...`` it runs ``python -m MODULE ARGS...`` with no persistent
+cache and ``$PHYSIM_COMPILE_LOG`` set (:func:`physim.compile_cache.log_compiles`), so every
+process of the command (reproduce's workers too) logs each XLA compile, and prints one JSON
+line: the command's wall time, its compiles, their total seconds, the distinct programs
+(by function name) and, per program, how often and how long it compiled, longest first.
 
 Compiling dominates short runs (``reproduce --quick``, the tests): every distinct program
 carries the physics. This prints, for ``jit(env.step)`` on the reference space: compile
@@ -49,7 +57,46 @@ def _memory_maps():
         return None
 
 
+def command_compiles(command: list, top: int = 20) -> dict:
+    """Run ``python -m <command>`` with every compile logged (no persistent cache); the
+    summary of :func:`main`'s ``--command`` mode."""
+    import os
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        log = os.path.join(tmp, "compiles.jsonl")
+        env = dict(os.environ, PHYSIM_COMPILE_LOG=log, PHYSIM_COMPILE_CACHE="off")
+        env.pop("JAX_COMPILATION_CACHE_DIR", None)
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-m", *command], env=env)
+        wall = time.perf_counter() - t0
+        rows = []
+        if os.path.exists(log):
+            with open(log) as f:
+                rows = [json.loads(line) for line in f if line.strip()]
+    per: dict = {}
+    for r in rows:
+        p = per.setdefault(r["fun_name"], [0, 0.0])
+        p[0] += 1
+        p[1] += r["seconds"]
+    ranked = sorted(per.items(), key=lambda kv: -kv[1][1])
+    return dict(command=" ".join(command), returncode=proc.returncode, wall_s=round(wall, 1),
+                processes=len({r["pid"] for r in rows}), compiles=len(rows),
+                compile_s=round(sum(r["seconds"] for r in rows), 1), programs=len(per),
+                longest=[dict(fun_name=k, compiles=n, seconds=round(s, 2))
+                         for k, (n, s) in ranked[:top]])
+
+
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "--command" in argv:
+        i = argv.index("--command")
+        if i + 1 >= len(argv):
+            sys.exit("--command needs a module to run, e.g. --command experiments.reproduce --quick")
+        out = command_compiles(argv[i + 1:])
+        print(json.dumps(out))
+        return out["returncode"]
     ap = argparse.ArgumentParser(prog="python -m experiments.dev.compile_cost",
                                  description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
