@@ -79,7 +79,11 @@ var jsPsychPuckWorld = (function (jspsych) {
       let spec = trial.spec, trialId = null, header = "";
       if (!spec && trial.load_trial) {
         el.innerHTML = "<p>Loading the next trial...</p>";
-        const got = await trial.load_trial();
+        let got;
+        try { got = await retrying(() => trial.load_trial()); } catch (e) {
+          el.innerHTML = `<p>The study server cannot be reached (${e.message || e}). Reload the page to go on where you were.</p>`;
+          return;
+        }
         if (!got) { el.innerHTML = ""; this.jsPsych.finishTrial({ done: true }); return; }
         spec = got.spec; trialId = got.id;
         header = `Trial ${got.index + 1} of ${got.n_trials}`;
