@@ -108,3 +108,35 @@ def test_a_page_open_through_a_server_kill_plays_the_trial_again(tmp_path):
     assert [(g.meta["trial_index"], g.meta["attempt"], g.meta["complete"]) for g in games] == \
         [(0, 0, False), (0, 1, True)]
     assert games[1].n_frames == 251 and 60 <= games[0].n_frames < 251
+
+
+@pytest.mark.slow
+def test_a_bramley2018_trial_played_in_the_browser_is_scored_as_the_imports_are(tmp_path):
+    """A bramley2018 trial (their world, A and B, the A-B question) played in Chromium goes
+    through experiments.score_humans.score_games, the code that scores the imported
+    recordings of Bramley et al., in physim.bramley's world and space."""
+    from playwright.sync_api import sync_playwright
+
+    from experiments.lab.browser import chromium, play_trial
+    from experiments.lab.study import STUDIES
+    from experiments.score_humans import score_games
+    import json
+    d = json.loads((STUDIES / "bramley2018.json").read_text())
+    d.update(blocks=[{"task": "force", "practice": 0, "trials": 1}], trial_frames=300)
+    study = tmp_path / "study.json"
+    study.write_text(json.dumps(d))
+    db = tmp_path / "lab.sqlite"
+    with LabServer(db, study, log=tmp_path / "server.log") as server, sync_playwright() as pw:
+        browser = chromium(pw)
+        page = browser.new_page(viewport={"width": 900, "height": 720})
+        start_study(page, server.url)
+        play_trial(page, np.random.default_rng(2), "scripted")
+        browser.close()
+    (g,) = read_games(db)
+    assert g.world == "bramley2018" and g.task == "force" and g.n_frames == 301
+    assert set(np.unique(g.forces)) <= {-3.0, 0.0, 3.0} and set(g.masses[2:]) == {1.0}
+    assert g.meta["answers"]["force"] in ("attract", "none", "repel")
+    trials, windows = score_games([g])
+    assert trials[0]["world"] == "bramley2018" and trials[0]["target_bits"] > 0
+    assert trials[0]["force_answer"] == g.meta["answers"]["force"]
+    assert len(windows) == 31
