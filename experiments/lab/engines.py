@@ -2,8 +2,8 @@
 
 Runs physim's random scenes (``physim.scenes.random_scenes``: forces, control, wall bounces,
 puck collisions, overlapping starts; 40 frames each) in node through lab/src/physics.js
-(physim's stepper written out in JavaScript) and through planck.js (a JavaScript Box2D port),
-and prints, per engine, how far each scene's pucks get from ``physim.rollout``'s after 10 and
+(physim's stepper written out in JavaScript), planck.js (a JavaScript Box2D port) and
+box2d-wasm (Box2D 2.4.1 compiled to WebAssembly), and prints, per engine, how far each scene's pucks get from ``physim.rollout``'s after 10 and
 40 frames: the share within 1 cm, the median, p99 and max of the per-scene largest distance.
 """
 
@@ -22,7 +22,8 @@ from physim.scenes import random_scenes
 
 WEB = Path(__file__).resolve().parents[2] / "lab"
 ENGINES = {"physics.js": WEB / "src" / "rollout_cli.js",
-           "planck": WEB / "src" / "planck_rollout_cli.js"}
+           "planck": WEB / "src" / "planck_rollout_cli.js",
+           "box2d-wasm": WEB / "src" / "box2d_wasm_rollout_cli.js"}
 
 
 def node_rollout(script: Path, cfg: physim.WorldConfig, scenes: list[dict]) -> np.ndarray:
