@@ -179,7 +179,7 @@ def game_rows(agent: str, target: str, seed: int, games: dict, participants, wor
         lq = games[lm_key][i]
         ent = -np.sum(np.exp(lq) * lq, -1) / math.log(2)
         bits = ent[0] - ent
-        row = dict(agent=agent, question=target, seed=seed, game=i,
+        row = dict(agent=agent, question=target, seed=seed, game=i, n_games=len(truth),
                    participant=str(participants[i]), world_id=int(worlds[i]),
                    truth=bramley.QUESTIONS[target][int(truth[i])],
                    answer=bramley.QUESTIONS[target][int(np.argmax(lq[-1]))],
@@ -194,11 +194,13 @@ def game_rows(agent: str, target: str, seed: int, games: dict, participants, wor
     return rows
 
 
-def people_rows(n_games: int) -> dict:
-    """{question: list of (participant, world_id, correct)} of the test participants' trials,
-    in the start-state table's order, restricted to its first ``n_games`` start states."""
-    trials = bramley.conditions("test")
-    keep = set(zip(trials.participant[:n_games], trials.world_id[:n_games]))
+def people_rows(n_games: int = 90, trials=None) -> dict:
+    """{question: list of (participant, world_id, correct)} of the test participants' trials:
+    those of the first ``n_games`` start states, or of the (participant, world_id) pairs in
+    ``trials``."""
+    states = bramley.conditions("test")
+    keep = set(trials) if trials is not None else set(
+        zip(states.participant[:n_games], states.world_id[:n_games]))
     out = {q: [] for q in QUESTIONS}
     for a in bramley.answers():
         if not a["practice"] and (a["participant"], a["world_id"]) in keep:
@@ -206,8 +208,10 @@ def people_rows(n_games: int) -> dict:
     return out
 
 
-def summarise(rows: list, n_games: int) -> dict:
-    """Per question: the people's accuracy and, per agent, accuracy, bits and the test."""
+def summarise(rows: list, n_games: int = 90) -> dict:
+    """Per question: the people's accuracy on the first ``n_games`` trials and, per agent,
+    its accuracy, bits, and Fisher's exact test against the people's answers on the trials
+    that agent played (``people_accuracy``)."""
     from scipy.stats import fisher_exact
 
     people = people_rows(n_games)
@@ -219,9 +223,12 @@ def summarise(rows: list, n_games: int) -> dict:
         for agent in sorted({r["agent"] for r in rows if r["question"] == q}):
             rs = [r for r in rows if r["question"] == q and r["agent"] == agent]
             ok = sum(r["correct"] for r in rs)
-            _, p = fisher_exact([[ok, len(rs) - ok], [p_ok, p_n - p_ok]])
+            same = people_rows(trials={(r["participant"], r["world_id"]) for r in rs})[q]
+            s_ok = sum(c for _, _, c in same)
+            _, p = fisher_exact([[ok, len(rs) - ok], [s_ok, len(same) - s_ok]])
             entry["agents"][agent] = dict(
                 n=len(rs), seeds=len({r["seed"] for r in rs}), accuracy=ok / len(rs),
+                people_n=len(same), people_accuracy=s_ok / len(same) if same else float("nan"),
                 fisher_p_vs_people=float(p),
                 **{f"bits_{s}s": float(np.mean([r[f"bits_{s}s"] for r in rs])) for s in SECONDS},
                 mismatched_bits_30s=float(np.mean([r["mismatched_bits_30s"] for r in rs])))
@@ -230,14 +237,15 @@ def summarise(rows: list, n_games: int) -> dict:
 
 
 def markdown(table: dict) -> str:
-    lines = ["| question | player | games | accuracy at 30 s | Fisher p vs people | "
-             "bits at 5 s | 10 s | 30 s | mismatched bits at 30 s |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| question | player | games | accuracy at 30 s | people on the same trials | "
+             "Fisher p | bits at 5 s | 10 s | 30 s | mismatched bits at 30 s |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for q, e in table.items():
         lines.append(f"| {q} | people (test participants) | {e['people']['n']} | "
-                     f"{e['people']['accuracy']:.2f} | | | | | |")
+                     f"{e['people']['accuracy']:.2f} | | | | | | |")
         for agent, a in e["agents"].items():
             lines.append(f"| {q} | {agent} | {a['n']} | {a['accuracy']:.2f} | "
+                         f"{a['people_accuracy']:.2f} ({a['people_n']}) | "
                          f"{a['fisher_p_vs_people']:.3g} | {a['bits_5s']:.2f} | "
                          f"{a['bits_10s']:.2f} | {a['bits_30s']:.2f} | "
                          f"{a['mismatched_bits_30s']:.2f} |")
@@ -272,9 +280,9 @@ def figure(rows: list, table: dict, path: str) -> None:
     os.replace(path + ".tmp.png", path)
 
 
-def read_rows(path, n_games: int) -> list:
-    """The whole (agent, question, seed) groups of a games.jsonl (a group cut short by a
-    crash is dropped and played again); SystemExit if its games differ from ``n_games``."""
+def read_rows(path) -> list:
+    """The whole (agent, question, seed) groups of a games.jsonl: a group cut short by a
+    crash (fewer rows than its ``n_games``) is dropped, to be played again."""
     if not os.path.exists(path):
         return []
     rows = []
@@ -287,9 +295,7 @@ def read_rows(path, n_games: int) -> list:
     groups: dict = {}
     for r in rows:
         groups.setdefault((r["agent"], r["question"], r["seed"]), []).append(r)
-    kept = [r for g in groups.values() if len(g) == n_games for r in g]
-    if any(len(g) > n_games for g in groups.values()):
-        raise SystemExit(f"{path} holds more than {n_games} games per agent: not this --games")
+    kept = [r for g in groups.values() if len(g) == g[0].get("n_games", -1) for r in g]
     with open(path + ".tmp", "w") as f:
         for r in kept:
             f.write(json.dumps(r) + "\n")
@@ -328,7 +334,7 @@ def main(argv=None):
     os.makedirs(args.out, exist_ok=True)
     trials = bramley.conditions("test")
     jsonl = os.path.join(args.out, "games.jsonl")
-    rows = read_rows(jsonl, args.games) if args.resume else []
+    rows = read_rows(jsonl) if args.resume else []
     if not args.resume:
         open(jsonl, "w").close()
     done = {(r["agent"], r["question"], r["seed"]) for r in rows}

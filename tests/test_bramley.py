@@ -201,5 +201,8 @@ def test_human_benchmark_tables_from_game_arrays():
     assert a["n"] == 3 and a["accuracy"] == pytest.approx(2 / 3)
     p_acc = np.mean([c for _, _, c in people["mass"]])
     assert table["mass"]["people"]["accuracy"] == pytest.approx(p_acc)
-    assert 0 < a["fisher_p_vs_people"] <= 1
+    assert 0 < a["fisher_p_vs_people"] <= 1 and a["people_n"] == 3
+    assert a["people_accuracy"] == pytest.approx(p_acc)  # the same three trials
     assert "| mass | random | 3 | 0.67 |" in hb.markdown(table)
+    fewer = hb.summarise(rows[:2], 3)["mass"]["agents"]["random"]
+    assert fewer["people_n"] == 2 and fewer["n"] == 2
