@@ -83,12 +83,37 @@ class World:
                                         axis=(1, 2)))
         return int(hit[0]) if hit.size else -1
 
-    def answer_label(self, question: str, index: int):
+    def answer_label(self, question: str, index: int) -> str:
+        """An answer as text: the question's word (bramley2018), or the mass vector / the six
+        pair forces joined by spaces (paper: "1 2 3 1", "3 0 -3 0 0 3")."""
         if index < 0:
             return ""
         if self.name == bramley.NAME:
             return bramley.QUESTIONS[question][index]
-        return index
+        if question == "mass":
+            return answer_text(self.space.masses[index])
+        return answer_text([self.space.forces[index][i, j] for i, j in bramley.LF_PAIRS])
+
+
+def answer_text(answer) -> str:
+    """A player's answer as one string: a word as it is, numbers joined by spaces ("" for
+    none)."""
+    if answer is None:
+        return ""
+    if isinstance(answer, str):
+        return answer
+    return " ".join(f"{float(x):g}" for x in np.ravel(np.asarray(answer, np.float64)))
+
+
+def _correct(world: World, question: str, answer, index: int, truth: int) -> float:
+    """1.0 / 0.0: the player's answer is answer ``truth`` (an index; the truth, or the
+    observer's MAP answer); NaN with no answer or no truth. An answer outside the space (a mass
+    vector none of the hypotheses has) is compared as written."""
+    if truth < 0 or answer is None or answer == "":
+        return np.nan
+    if index >= 0:
+        return float(index == truth)
+    return float(answer_text(answer) == world.answer_label(question, truth))
 
 
 def world_preset(name: str) -> World:
@@ -122,10 +147,11 @@ def score_game(world: World, cfg_obs: O.ObserverConfig, log: GameLog, game_id: s
         row.update({f"{q}_truth": world.answer_label(q, t), f"{q}_map": world.answer_label(q, map_i),
                     f"{q}_p_truth": float(p_truth[-1]), f"{q}_bits_end": float(gained[-1]),
                     f"{q}_frames_to_95": int(score.frames[reach[0]]) if reach.size else np.nan,
-                    f"{q}_answer": world.answer_label(q, ans) if ans >= 0 else answers.get(q, ""),
+                    f"{q}_answer": (world.answer_label(q, ans) if ans >= 0
+                                    else answer_text(answers.get(q))),
                     f"{q}_confidence": conf.get(q, np.nan),
-                    f"{q}_answer_correct": (float(ans == t) if ans >= 0 and t >= 0 else np.nan),
-                    f"{q}_answer_is_map": float(ans == map_i) if ans >= 0 else np.nan})
+                    f"{q}_answer_correct": _correct(world, q, answers.get(q), ans, t),
+                    f"{q}_answer_is_map": _correct(world, q, answers.get(q), ans, map_i)})
         for s in SECONDS:
             k = min(s * 60 // cfg_obs.resync_frames, len(gained) - 1)
             row[f"{q}_bits_{s}s"] = float(gained[k]) if s * 60 < log.n_frames else np.nan

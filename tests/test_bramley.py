@@ -206,3 +206,20 @@ def test_human_benchmark_tables_from_game_arrays():
     assert "| mass | random | 3 | 0.67 |" in hb.markdown(table)
     fewer = hb.summarise(rows[:2], 3)["mass"]["agents"]["random"]
     assert fewer["people_n"] == 2 and fewer["n"] == 2
+
+
+def test_answers_in_the_papers_world_are_text_and_judged_as_written():
+    from experiments.score_humans import _correct, answer_text, world_preset
+
+    w = world_preset("paper")
+    truth = 3
+    label = w.answer_label("mass", truth)
+    assert label == answer_text(w.space.masses[truth]) and isinstance(label, str)
+    assert _correct(w, "mass", list(w.space.masses[truth]), w.answer_index("mass", list(w.space.masses[truth])), truth) == 1.0
+    outside = [3.0, 3.0, 3.0, 3.0]  # not one of the 32 mass vectors
+    assert w.answer_index("mass", outside) == -1
+    assert _correct(w, "mass", outside, -1, truth) == 0.0
+    assert np.isnan(_correct(w, "mass", None, -1, truth))
+    assert answer_text([1, 2.5, -3]) == "1 2.5 -3" and answer_text("A") == "A"
+    with pytest.raises(ValueError, match="unknown world preset"):
+        world_preset("mars")
