@@ -193,9 +193,8 @@ def analyse(logs, cfg: S.StrategyConfig = S.StrategyConfig(), permutations: int 
                                               / max(frame_counts[mask].sum(), 1)), 4))
         return out
 
-    result = dict(config=dict(vars(cfg)) if hasattr(cfg, "__dict__") else {},
+    result = dict(config={f: getattr(cfg, f) for f in cfg.__dataclass_fields__},
                   games=g_count, periods=int(len(p.game)), policies={}, human=human)
-    result["config"] = {f: getattr(cfg, f) for f in cfg.__dataclass_fields__}
     players = [x for x in POLICY_ORDER if x in set(player)] + sorted(set(player) - set(POLICY_ORDER))
     for pl in players:
         entry = {}
@@ -238,7 +237,6 @@ def analyse(logs, cfg: S.StrategyConfig = S.StrategyConfig(), permutations: int 
                                                    permutations), 5))
             ms = [S.CODES.index(c) for c in MASS_STRATEGIES]
             mass_mix = share_g[:, ms].sum(1)
-            enc = share_g[:, S.CODES.index("encroaching")]
             entry["mass_vs_force"] = dict(
                 primary_share=tests, event_share=ev,
                 mass_strategies=dict(mass=round(float(mass_mix[mm].mean()), 4),
