@@ -216,7 +216,7 @@ def test_answers_in_the_papers_world_are_text_and_judged_as_written():
     label = w.answer_label("mass", truth)
     assert label == answer_text(w.space.masses[truth]) and isinstance(label, str)
     assert _correct(w, "mass", list(w.space.masses[truth]), w.answer_index("mass", list(w.space.masses[truth])), truth) == 1.0
-    outside = [3.0, 3.0, 3.0, 3.0]  # not one of the 32 mass vectors
+    outside = [1.0, 1.0, 1.0, 1.0]  # not one of the 32 mass vectors
     assert w.answer_index("mass", outside) == -1
     assert _correct(w, "mass", outside, -1, truth) == 0.0
     assert np.isnan(_correct(w, "mass", None, -1, truth))
