@@ -14,7 +14,14 @@ hypothesis space: the reference 1,024 hypotheses for ``paper``, the 2,187 of
 * ``DIR/windows.csv`` (and ``windows.parquet``): one row per game and window: the entropy of
   each question's marginal and the probability of the true answer after that window;
 * ``DIR/games.npz``: the games as read (physim.gamelog), for the strategy classifier;
-* ``DIR/report.md``: per world and question, the players' accuracy beside the observer's.
+* ``DIR/report.md``: per world and question, the players' accuracy beside the observer's;
+  with ``--agents DIR ...``, also the players beside each agent: frames to 95% of the
+  question's entropy and bits after 5, 10 and 30 s (:func:`agent_rows`).
+
+``--agents`` takes agents' games: a run folder of ``experiments.train`` / ``train_mouse`` /
+``evaluate`` (its ``config.json`` and ``eval.jsonl``: physim's world, discrete actions of 40
+frames or mouse windows of 10), a ``reproduce`` output folder (every run and baseline in it),
+or an ``experiments.human_benchmark`` folder (``games.jsonl``: the bramley2018 world).
 """
 
 from __future__ import annotations
@@ -217,6 +224,85 @@ def report_lines(trials) -> list[str]:
     return lines
 
 
+def _bits_row(world, agent, question, bits, step, start=40):
+    """A people-against-agents row of one game: its bits after each step, the steps being
+    ``step`` frames long after ``start`` frames."""
+    bits = np.asarray(bits, np.float64)
+    frames = start + step * np.arange(len(bits))
+    h0 = math.log2(3) if world == bramley.NAME else 5.0
+    reach = np.flatnonzero(bits >= 0.95 * h0)
+    row = dict(world=world, player=agent, question=question,
+               frames_to_95=float(frames[reach[0]]) if reach.size else np.nan)
+    for s in SECONDS:
+        k = np.flatnonzero(frames <= s * 60)
+        row[f"bits_{s}s"] = float(bits[k[-1]]) if k.size else 0.0
+    return row
+
+
+def agent_rows(folders) -> list[dict]:
+    """One row per agent game (world, player, question, frames_to_95, bits_5s, bits_10s,
+    bits_30s) from the folders of ``--agents`` (module docstring). A physim game that ended at
+    95% keeps its bits from then on; frames count the 40-frame passive window."""
+    import json
+    from pathlib import Path
+
+    rows = []
+    for folder in map(Path, folders):
+        bench = folder / "games.jsonl"
+        if bench.exists():
+            for line in bench.read_text().splitlines():
+                g = json.loads(line)
+                step = 10 if len(g["bits_over_time"]) > bramley.N_ACTIONS + 1 else 40
+                rows.append(_bits_row(bramley.NAME, g["agent"], g["question"],
+                                      g["bits_over_time"][1:], step, start=40 + step))
+            continue
+        runs = sorted(p.parent for p in folder.rglob("eval.jsonl"))
+        if not runs:
+            raise SystemExit(f"--agents: no games.jsonl or eval.jsonl under {folder}")
+        for run in runs:
+            search = run.name == "search"  # evaluate --search writes beside its run
+            cfg_path = (run.parent if search else run) / "config.json"
+            cfg = json.loads(cfg_path.read_text()) if cfg_path.exists() else {}
+            # a baseline folder (reproduce's baselines/<task>_<policy>/seed_k) has no config
+            task = cfg.get("task") or run.parent.name.split("_")[0]
+            name = ("mouse_ppo" if "num_timesteps" in cfg else cfg.get("model")) or (
+                run.parent.name.split("_", 1)[-1])
+            name += "+search" if search else ""
+            if task not in QUESTIONS:
+                raise SystemExit(f"--agents: cannot tell the task of {run}")
+            for line in (run / "eval.jsonl").read_text().splitlines():
+                g = json.loads(line)
+                mouse = "done_frame" in g
+                bits = np.cumsum(g["target_bits"])
+                # a game that stopped at 95% keeps its bits for the rest of the 30 s
+                pad = (1800 - 40) // (10 if mouse else 40) - len(bits)
+                bits = np.concatenate([bits, np.full(max(pad, 0), bits[-1] if len(bits) else 0.0)])
+                rows.append(_bits_row("paper", name, task, bits, 10 if mouse else 40, start=50 if mouse else 80))
+    return rows
+
+
+def people_against_agents(trials, agents) -> list[str]:
+    """A markdown table: per world and question, the scored players beside each agent."""
+    import pandas as pd
+
+    people = []
+    for r in trials:
+        for q in QUESTIONS:
+            if r["task"] in (q, "both") and not np.isnan(r[f"{q}_bits_end"]):
+                people.append(dict(world=r["world"], player="players (scored games)", question=q,
+                                   frames_to_95=r[f"{q}_frames_to_95"],
+                                   **{f"bits_{s}s": r[f"{q}_bits_{s}s"] for s in SECONDS}))
+    df = pd.DataFrame(people + list(agents))
+    lines = ["| world | question | player | games | reached 95% | median frames to 95% | "
+             "bits at 5 s | 10 s | 30 s |", "|---|---|---|---|---|---|---|---|---|"]
+    for (world, q, player), d in df.groupby(["world", "question", "player"], sort=True):
+        reached = d.frames_to_95.notna()
+        med = f"{d.frames_to_95[reached].median():.0f}" if reached.any() else ""
+        lines.append(f"| {world} | {q} | {player} | {len(d)} | {reached.mean():.2f} | {med} | "
+                     + " | ".join(f"{d[f'bits_{s}s'].mean():.2f}" for s in SECONDS) + " |")
+    return lines
+
+
 def read_games(args) -> list[GameLog]:
     if args.import_bramley:
         if not args.truth:
@@ -243,6 +329,8 @@ def main(argv=None):
     src.add_argument("--db", metavar="DB", help="the lab's SQLite database")
     ap.add_argument("--truth", metavar="FILE.csv", help="truth table for --import-bramley")
     ap.add_argument("--out", required=True, help="output folder")
+    ap.add_argument("--agents", nargs="*", default=[], metavar="DIR",
+                    help="agents' games to set beside the players (module docstring)")
     args = ap.parse_args(argv)
     try:
         logs = read_games(args)
@@ -255,8 +343,14 @@ def main(argv=None):
     _write_table(trials, TRIAL_COLUMNS, os.path.join(args.out, "trials.csv"))
     _write_table(windows, WINDOW_COLUMNS, os.path.join(args.out, "windows.csv"))
     save_logs(os.path.join(args.out, "games.npz"), logs)
-    text = "\n".join(["# Recorded games scored by the observer", "",
-                      f"{len(logs)} games.", ""] + report_lines(trials)) + "\n"
+    lines = ["# Recorded games scored by the observer", "", f"{len(logs)} games.", ""]
+    lines += report_lines(trials)
+    if args.agents:
+        lines += ["", "## Players against agents", "",
+                  "Frames count from the trial's start (the agents' 40-frame passive window "
+                  "included); bits are the question's entropy drop.", ""]
+        lines += people_against_agents(trials, agent_rows(args.agents))
+    text = "\n".join(lines) + "\n"
     path = os.path.join(args.out, "report.md")
     with open(path + ".tmp", "w") as f:
         f.write(text)

@@ -223,3 +223,30 @@ def test_answers_in_the_papers_world_are_text_and_judged_as_written():
     assert answer_text([1, 2.5, -3]) == "1 2.5 -3" and answer_text("A") == "A"
     with pytest.raises(ValueError, match="unknown world preset"):
         world_preset("mars")
+
+
+def test_people_against_agents_report_reads_runs_and_the_benchmark(tmp_path):
+    import json as _json
+
+    from experiments.score_humans import agent_rows, people_against_agents
+
+    run = tmp_path / "run" / "seed_0"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(_json.dumps({"task": "force", "model": "belief"}))
+    (run / "eval.jsonl").write_text(_json.dumps({"target_bits": [2.0, 2.0, 0.9]}) + "\n")
+    bench = tmp_path / "bench"
+    bench.mkdir()
+    bits = [0.0] + [0.5] * 10 + [1.58] * 34  # 44 discrete actions after the passive window
+    (bench / "games.jsonl").write_text(_json.dumps(
+        {"agent": "random", "question": "mass", "bits_over_time": bits}) + "\n")
+    rows = {r["player"]: r for r in agent_rows([tmp_path / "run", bench])}
+    # physim's world: action k ends at frame 40 + 40 k; 4.9 bits >= 95% of 5 at the third
+    assert rows["belief"]["frames_to_95"] == 160 and rows["belief"]["bits_5s"] == pytest.approx(4.9)
+    assert rows["random"]["frames_to_95"] == 40 + 40 * 11 and rows["random"]["bits_5s"] == 0.5
+    players = [dict(world="bramley2018", task="mass", mass_bits_end=1.5, mass_frames_to_95=600.0,
+                    mass_bits_5s=0.2, mass_bits_10s=1.5, mass_bits_30s=1.5, force_bits_end=np.nan)]
+    lines = people_against_agents(players, list(rows.values()))
+    assert "| bramley2018 | mass | players (scored games) | 1 | 1.00 | 600 | 0.20 | 1.50 | 1.50 |" in lines
+    assert any(line.startswith("| paper | force | belief | 1 | 1.00 | 160 |") for line in lines)
+    with pytest.raises(SystemExit, match="no games.jsonl or eval.jsonl"):
+        agent_rows([tmp_path / "nothing"])
