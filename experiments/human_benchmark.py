@@ -357,7 +357,7 @@ def main(argv=None):
         print(json.dumps(dict(agent=agent, question=q, seed=seed, games=len(new),
                               accuracy=float(np.mean([r["correct"] for r in new])),
                               seconds=round(time.time() - t0, 1))), flush=True)
-    table = summarise(rows, args.games)
+    table = summarise(rows, max([r.get("n_games", args.games) for r in rows] + [args.games]))
     _write_json(os.path.join(args.out, "human_benchmark.json"),
                 dict(games=args.games, seeds=args.seeds, planner_top_k=args.planner_top_k,
                      planner_candidates=args.planner_candidates, table=table))
