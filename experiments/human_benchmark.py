@@ -259,13 +259,17 @@ def figure(rows: list, table: dict, path: str) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    agents = sorted({a for q in QUESTIONS for a in table[q]["agents"]})
+    colour = {a: f"C{i}" for i, a in enumerate(agents)}  # one colour per agent in every panel
     for col, q in enumerate(QUESTIONS):
         for agent in table[q]["agents"]:
             rs = [r for r in rows if r["question"] == q and r["agent"] == agent]
-            step = 10 if _kind(agent) == "mouse" else 40
+            step = 10 if len(rs[0]["bits_over_time"]) > bramley.N_ACTIONS + 1 else 40
             t = (PASSIVE_FRAMES + step * np.arange(len(rs[0]["bits_over_time"]))) / 60.0
-            axes[0, col].plot(t, np.mean([r["correct_over_time"] for r in rs], 0), label=agent)
-            axes[1, col].plot(t, np.mean([r["bits_over_time"] for r in rs], 0), label=agent)
+            axes[0, col].plot(t, np.mean([r["correct_over_time"] for r in rs], 0), label=agent,
+                              color=colour[agent])
+            axes[1, col].plot(t, np.mean([r["bits_over_time"] for r in rs], 0), label=agent,
+                              color=colour[agent])
         axes[0, col].axhline(table[q]["people"]["accuracy"], color="k", ls="--",
                              label="people at 30 s")
         axes[0, col].axhline(1 / 3, color="grey", ls=":", label="chance")
@@ -273,7 +277,8 @@ def figure(rows: list, table: dict, path: str) -> None:
         axes[0, col].set_ylabel("accuracy of the MAP answer")
         axes[1, col].set_ylabel("target bits")
         axes[1, col].set_xlabel("seconds into the trial")
-    axes[0, 0].legend(fontsize=8)
+    for ax in axes[0]:
+        ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     fig.savefig(path + ".tmp.png", dpi=100)
     plt.close(fig)

@@ -52,3 +52,16 @@ def test_people_accuracy_is_the_answer_tables():
     assert f"On the {len(ans)} test trials" in text
     assert f"force question correctly in {acc['force']:.3f}" in text
     assert f"mass question in {acc['mass']:.3f}" in text
+
+
+def test_people_and_agents_table_is_the_runs():
+    from experiments.human_benchmark import markdown
+
+    table = json.loads((RESULTS / "human_benchmark.json").read_text())["table"]
+    for line in markdown(table).splitlines()[2:]:
+        assert line in DOC, line
+    text = DOC.replace("\n", " ")
+    mass, force = table["mass"]["people"]["accuracy"], table["force"]["people"]["accuracy"]
+    assert f"answered {mass:.2f} (mass) and {force:.2f} (force) correctly" in text
+    worst = max(a["fisher_p_vs_people"] for q in table.values() for a in q["agents"].values())
+    assert worst < 0.001 and "every p < 0.001" in text
