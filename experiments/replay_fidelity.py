@@ -38,10 +38,10 @@ import numpy as np
 from physim import bramley
 from physim.gamelog import GameLog, load_logs
 from physim.physics.config import WorldConfig
+from physim.recorded import world_preset
 from physim.physics.state import PAIRS, PuckState
 from physim.physics.stepper import rollout_flat
 
-WORLDS = {"paper": WorldConfig(), bramley.NAME: bramley.WORLD}
 GROUPS = ("free", "touch", "collision", "held")
 KICK = 0.2
 """m/s: a recorded velocity change in one frame above this is a collision. The pairwise forces
@@ -53,9 +53,7 @@ TOUCH = 0.01
 
 def world_of(log: GameLog) -> WorldConfig:
     """The WorldConfig of a log's world preset; ValueError for an unknown one."""
-    if log.world not in WORLDS:
-        raise ValueError(f"unknown world preset {log.world!r}: expected one of {sorted(WORLDS)}")
-    return WORLDS[log.world]
+    return world_preset(log.world)[0]
 
 
 def windows(log: GameLog, r: int):

@@ -37,7 +37,7 @@ from physim import bramley, recorded
 from physim import observer as O
 from physim.gamelog import GameLog, load_logs, save_logs
 from physim.gamelog_csv import read_csv_logs
-from physim.hypotheses import HypothesisSpace, reference_space
+from physim.hypotheses import HypothesisSpace
 from physim.physics.config import WorldConfig
 
 QUESTIONS = ("mass", "force")
@@ -124,11 +124,8 @@ def _correct(world: World, question: str, answer, index: int, truth: int) -> flo
 
 
 def world_preset(name: str) -> World:
-    if name == "paper":
-        return World("paper", WorldConfig(), reference_space())
-    if name == bramley.NAME:
-        return World(name, bramley.WORLD, bramley.space())
-    raise ValueError(f"unknown world preset {name!r}: expected paper or {bramley.NAME}")
+    """The scorer's view of a world preset (ValueError for an unknown name)."""
+    return World(name, *recorded.world_preset(name))
 
 
 def score_game(world: World, cfg_obs: O.ObserverConfig, log: GameLog, game_id: str):

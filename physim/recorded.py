@@ -19,8 +19,9 @@ is the log-softmax of the summed log-likelihoods of windows 1..w. No pruning: th
 not come from physim's stepper, so the truth need not score exactly 0 (see "Pruning" in
 ``physim.observer``).
 
-Public API: :func:`window_log_likelihoods` (jitted; batched over windows and hypotheses) and
-:func:`score_log` (a GameLog in, a :class:`RecordedScore` out).
+Public API: :func:`window_log_likelihoods` (jitted; batched over windows and hypotheses),
+:func:`score_log` (a GameLog in, a :class:`RecordedScore` out) and :func:`world_preset` (the
+world and hypothesis space a GameLog's ``world`` names).
 """
 
 from __future__ import annotations
@@ -33,12 +34,28 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from physim import bramley
 from physim import observer as O
 from physim.gamelog import GameLog
-from physim.hypotheses import HypothesisSpace
+from physim.hypotheses import HypothesisSpace, reference_space
 from physim.physics.config import WorldConfig
 from physim.physics.state import N_PUCKS, PuckState
 from physim.physics.stepper import rollout_flat
+
+WORLDS = ("paper", bramley.NAME)
+"""The world presets a GameLog may name: physim's (the paper's) and Bramley et al.'s."""
+
+
+def world_preset(name: str) -> tuple[WorldConfig, HypothesisSpace]:
+    """(WorldConfig, hypothesis space) of a world preset: "paper" -> the default world and the
+    reference 1,024 hypotheses; "bramley2018" -> ``physim.bramley.WORLD`` and its 2,187.
+    ValueError for any other name."""
+    if name == "paper":
+        return WorldConfig(), reference_space()
+    if name == bramley.NAME:
+        return bramley.WORLD, bramley.space()
+    raise ValueError(f"unknown world preset {name!r}: expected one of {WORLDS}")
+
 
 WINDOWS_PER_CALL = 8
 """Windows simulated together in one physics call (with all H hypotheses each): 8 x 2,187 =

@@ -33,8 +33,8 @@ import numpy as np
 
 import physim
 from experiments.lab.games import read_games
-from experiments.lab.study import PRESETS
 from physim.gamelog import GameLog
+from physim.recorded import world_preset
 
 WINDOW = 10
 
@@ -53,9 +53,7 @@ def _replay(cfg, pos, vel, masses, forces, held, cursor):
 
 def world_of(game: GameLog) -> physim.WorldConfig:
     """The world a game was played in (its ``world`` preset: "paper" or "bramley2018")."""
-    if game.world not in PRESETS:
-        raise ValueError(f"unknown world preset {game.world!r}: expected one of {sorted(PRESETS)}")
-    return PRESETS[game.world]
+    return world_preset(game.world)[0]
 
 
 def window_errors(games: list[GameLog], window: int = WINDOW) -> np.ndarray:

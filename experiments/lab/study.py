@@ -46,14 +46,14 @@ import numpy as np
 from physim import bramley
 from physim.conditions import get_split
 from physim.physics.config import WorldConfig
+from physim.recorded import WORLDS, world_preset
 
 REPO = Path(__file__).resolve().parents[2]
 STUDIES = Path(__file__).resolve().parent / "studies"
-WORLDS = ("paper", "bramley2018")
 QUESTIONS = ("each", "ab")
 TASKS = ("mass", "force")
 AB_CHOICES = {"mass": ["A", "same", "B"], "force": ["attract", "none", "repel"]}
-PRESETS = {"paper": WorldConfig(), "bramley2018": bramley.WORLD}
+PRESETS = {name: world_preset(name)[0] for name in WORLDS}
 _KEYS = {"name", "title", "world", "question", "conditions", "practice_conditions", "blocks",
          "shuffle_blocks", "passive_frames", "trial_frames", "completion_url", "instructions",
          "consent", "debrief"}
