@@ -58,12 +58,10 @@ class World:
         self.name, self.cfg, self.space = name, cfg, space
 
     def question_marginals(self, log_posterior):
-        """{question: log marginal [..., K]} of log posteriors [..., H]."""
-        if self.name == bramley.NAME:
-            lm, lf = bramley.question_marginals(log_posterior)
-        else:
-            lm, lf = O.marginals(jnp.asarray(log_posterior), self.space.n_masses,
-                                 self.space.n_forces)
+        """{question: log marginal [..., K]} of log posteriors [..., H]: the observer's mass
+        and force marginals (the force classes, e.g. Bramley's three A-B answers, where the
+        space groups its force matrices)."""
+        lm, lf = O.space_marginals(jnp.asarray(log_posterior), self.space)
         return {"mass": np.asarray(lm), "force": np.asarray(lf)}
 
     def truth_answers(self, log: GameLog) -> dict:
