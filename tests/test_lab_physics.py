@@ -7,14 +7,13 @@ compiles one physim program."""
 from __future__ import annotations
 
 import asyncio
-import shutil
 
 import httpx
 import numpy as np
 import pytest
 
 import physim
-from experiments import lab_bot
+from experiments import lab_bot, replay_fidelity
 from experiments.lab import read_games
 from experiments.lab.app import create_app
 from experiments.lab.engines import ENGINES, node_rollout, scene_dicts
@@ -53,7 +52,6 @@ def physim_window(cfg, pos, vel, masses, forces, held, cursor):
     return np.asarray(p, np.float64)
 
 
-@pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
 @pytest.mark.parametrize("cfg", [physim.WorldConfig(),
                                  pytest.param(bramley.WORLD, marks=pytest.mark.slow)],
                          ids=["paper", "bramley2018"])
@@ -83,9 +81,7 @@ def test_bots_play_a_study_and_their_frames_replay_in_physim(tmp_path):
     assert any(g.held.max() > 0 for g in logs)  # the scripted bot grabs pucks
     assert all(not g.held[:20].any() for g in logs)  # not during the passive window
     # row t holds the state before step t and what step t applied: physim's steps from each
-    # window's recorded start, with the recorded held puck and cursor, give the next rows
-    cfg = physim.WorldConfig()
-    err = [np.abs(physim_window(cfg, g.pos[t], g.vel[t], g.masses, g.forces, g.held[t],
-                                g.cursor[t:t + 10]) - g.pos[t + 1:t + 11]).max()
-           for g in logs for t in range(0, g.n_frames - 10, 10)]
-    assert len(err) == 6 * 17 and max(err) < 1e-3
+    # window's recorded start, with the recorded held puck and cursor of every frame (a grab
+    # or a release may fall inside a window), give the next rows
+    err = np.concatenate([replay_fidelity.window_errors(g, 10, box2d=False)[1] for g in logs])
+    assert len(err) == 6 * 17 and err.max() < 1e-3
