@@ -167,7 +167,7 @@ def mouse_controls(actions, held, window: int = 10):
 
 
 def _logs(env, index, held, cursor, button, seg_frames, done_step, target_bits,
-          mismatched_bits, player, kind, meta, solved=None):
+          mismatched_bits, player, kind, meta, solved=None, preset="paper"):
     """GameLogs of G games from per-step controls (see the module docstring)."""
     index = np.asarray(index, np.int64)
     g = len(index)
@@ -205,32 +205,36 @@ def _logs(env, index, held, cursor, button, seg_frames, done_step, target_bits,
             info["solved"] = bool(solved[i])
         logs.append(GameLog(pos=pos[i, :t], vel=vel[i, :t], cursor=c, held=h, button=b,
                             time_ms=np.arange(t) * (1000.0 * cfg_world.dt), masses=masses[i],
-                            forces=forces[i], task=env.target, world="paper",
+                            forces=forces[i], task=env.target, world=preset,
                             condition=int(index[i]), player=player, meta=info))
     return logs
 
 
-def discrete_logs(env, games: dict, conditions, player: str, meta: Optional[dict] = None):
+def discrete_logs(env, games: dict, conditions, player: str, meta: Optional[dict] = None,
+                  world: str = "paper"):
     """GameLogs of discrete games: ``env`` a PhysimEnv, ``games`` the arrays of
-    ``agents.evaluation.play`` (actions [G, 24], target_bits, mismatched_bits, done_step,
-    solved), ``conditions`` int [G] its condition indices."""
+    ``agents.evaluation.play`` (actions [G, S], target_bits, mismatched_bits, done_step,
+    solved), ``conditions`` int [G] its condition indices, ``world`` the preset's name that
+    the logs carry ("bramley2018" for ``physim.bramley.make_env``'s environments)."""
     n_frames = env.cfg_obs.n_frames
     held, cursor = discrete_controls(games["actions"], n_frames)
     return _logs(env, conditions, held, cursor, held > 0, n_frames, games["done_step"],
                  games["target_bits"], games["mismatched_bits"], player, "discrete",
-                 dict(meta or {}), games.get("solved"))
+                 dict(meta or {}), games.get("solved"), world)
 
 
-def mouse_logs(env, games: dict, conditions, player: str, meta: Optional[dict] = None):
+def mouse_logs(env, games: dict, conditions, player: str, meta: Optional[dict] = None,
+               world: str = "paper"):
     """GameLogs of mouse games: ``env`` a MouseEnv, ``games`` the arrays of
-    ``agents.mouse.evaluation.play`` (actions [G, 96, 3], held [G, 96], ...)."""
+    ``agents.mouse.evaluation.play`` (actions [G, S, 3], held [G, S], ...); ``world`` as
+    :func:`discrete_logs`."""
     from physim.mouse import WINDOW_FRAMES
 
     held, cursor = mouse_controls(games["actions"], games["held"], WINDOW_FRAMES)
     button = np.repeat(np.asarray(games["actions"])[..., 2] > 0, WINDOW_FRAMES, axis=1)
     return _logs(env, conditions, held, cursor, button, WINDOW_FRAMES, games["done_step"],
                  games["target_bits"], games["mismatched_bits"], player, "mouse",
-                 dict(meta or {}), games.get("solved"))
+                 dict(meta or {}), games.get("solved"), world)
 
 
 def regrain(logs, window: int = 10, cfg: WorldConfig = WorldConfig()) -> tuple[list, list]:

@@ -23,8 +23,13 @@ actions; 3 seeds). ``--run RUN ...`` adds trained runs (``experiments.train`` or
 policy, or the mouse PPO's), each named by its model and pooled over the runs given, one
 seed each. ``--resume`` keeps the games already in ``DIR/games.jsonl`` and plays the rest.
 Writes ``DIR/games.jsonl`` (one row per game, written as each agent
-finishes), ``DIR/human_benchmark.json`` (the table), ``DIR/human_benchmark.md`` and
-``DIR/human_benchmark.png``.
+finishes), ``DIR/logs/<agent>_<question>/seed_<k>/games.npz`` (each group's games frame by
+frame as ``physim.gamelog.GameLog`` objects, world ``bramley2018``, for
+``python -m experiments.strategies --run DIR/logs``), ``DIR/human_benchmark.json`` (the
+table), ``DIR/human_benchmark.md`` and ``DIR/human_benchmark.png``. With ``--resume`` a group
+of this call's agents and runs whose rows are there but whose logs are not is played again
+(the same seed gives the same games; the line it prints says by how much the new rows differ
+from the old) and its rows replaced.
 """
 
 from __future__ import annotations
@@ -34,7 +39,10 @@ import functools
 import json
 import math
 import os
+import shutil
 import time
+from pathlib import Path
+from typing import Optional
 
 import jax
 import jax.numpy as jnp
@@ -46,9 +54,12 @@ from agents.mouse.scripted import scripted_mouse_policy
 from agents.planning.planner import eig_policy
 from physim import bramley
 from physim import observer as O
+from physim.gamelog import save_logs
 from physim.mouse import clean_action
 
 AGENTS = ("random", "planner", "scripted", "mouse_random")
+RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results" / "humans"
+"""The benchmark of record (docs/humans.md), which ``experiments.reproduce --humans`` reads."""
 QUESTIONS = ("mass", "force")
 SECONDS = (5, 10, 30)
 PASSIVE_FRAMES = 40
@@ -78,17 +89,22 @@ def _play_fn(env, act, n_steps: int, mouse: bool):
             if mouse:
                 a = clean_action(act(params, sub, s.obs))
                 nxt = jax.vmap(env_t.step)(s, a)
+                held = nxt.info["held"]
             else:
-                nxt = jax.vmap(env_t.step)(s, act(params, sub, s))
+                a = act(params, sub, s)
+                nxt = jax.vmap(env_t.step)(s, a)
+                held = a % 5
             lm, lf = marg(nxt)
-            return (nxt, k), (nxt.reward, nxt.metrics["mismatched_bits"], lm, lf)
+            return (nxt, k), (nxt.reward, nxt.metrics["mismatched_bits"], lm, lf, a, held)
 
         lm0, lf0 = marg(state)
-        _, (target, mismatched, lm, lf) = jax.lax.scan(body, (state, key), None, length=n_steps)
+        _, (target, mismatched, lm, lf, actions, held) = jax.lax.scan(
+            body, (state, key), None, length=n_steps)
         lm = jnp.concatenate([lm0[None], lm], 0)
         lf = jnp.concatenate([lf0[None], lf], 0)
-        # [S, N] -> [N, S]; [S + 1, N, 3] -> [N, S + 1, 3]
-        return (target.T, mismatched.T, jnp.swapaxes(lm, 0, 1), jnp.swapaxes(lf, 0, 1))
+        # [S, N] -> [N, S]; [S + 1, N, 3] -> [N, S + 1, 3]; actions [S, N(, 3)] -> [N, S(, 3)]
+        return (target.T, mismatched.T, jnp.swapaxes(lm, 0, 1), jnp.swapaxes(lf, 0, 1),
+                jnp.swapaxes(actions, 0, 1), held.T)
 
     return run
 
@@ -102,8 +118,6 @@ def _env(kind: str, target: str, obs: str = ""):
 def load_run(run_dir):
     """(agent name, kind, observation, Policy or MousePolicy, seed) of a trained run on
     hypotheses=bramley2018 (SystemExit naming the problem otherwise)."""
-    from pathlib import Path
-
     from agents.mouse import ppo as mouse_ppo
     from agents.mouse.evaluation import brax_policy
     from experiments.evaluate import load_policy
@@ -157,12 +171,34 @@ def play_agent(agent: str, target: str, seed: int, n_games: int, top_k: int = 2,
     out = _play_fn(key_env, pol.act, n_steps, kind == "mouse")(
         pol.params, jax.random.PRNGKey(seed), jnp.asarray(conditions), env.target_index
         if kind != "mouse" else jnp.int32(0))
-    tb, mb, lm, lf = (np.asarray(x) for x in out)
+    tb, mb, lm, lf, actions, held = (np.asarray(x) for x in out)
     cs = env.conditions
     return dict(target_bits=tb, mismatched_bits=mb, log_mass=lm, log_force=lf,
                 frames=PASSIVE_FRAMES + step_frames * np.arange(n_steps + 1),
                 truth_mass=np.asarray(cs.mass_index[:n_games]),
-                truth_force=np.asarray(bramley.ab_force_index(cs.force_index[:n_games])))
+                truth_force=np.asarray(bramley.ab_force_index(cs.force_index[:n_games])),
+                actions=actions, held=held, kind=kind, env=env)
+
+
+def game_logs(agent: str, target: str, seed: int, games: dict) -> list:
+    """The games of :func:`play_agent` as frame logs (``physim.gamelog.GameLog``, world
+    ``bramley2018``, task ``target``, player ``agent``, ``meta["seed"]``), their controls replayed
+    through the preset's physics by ``experiments.gamelogs`` (the whole 1,800 frames; each
+    step's rewards in ``meta["segments"]``), for the strategy classifier."""
+    from experiments import gamelogs
+
+    n, steps = games["target_bits"].shape
+    arrays = dict(actions=games["actions"], held=games["held"],
+                  target_bits=games["target_bits"], mismatched_bits=games["mismatched_bits"],
+                  done_step=np.full(n, steps, np.int32))
+    meta = dict(seed=int(seed), split="test", source="human_benchmark")
+    make = gamelogs.mouse_logs if games["kind"] == "mouse" else gamelogs.discrete_logs
+    return make(games["env"], arrays, np.arange(n), agent, meta, world=bramley.NAME)
+
+
+def log_path(out: str, agent: str, question: str, seed: int) -> str:
+    """Where a group's frame logs go: ``OUT/logs/<agent>_<question>/seed_<k>/games.npz``."""
+    return os.path.join(out, "logs", f"{agent}_{question}", f"seed_{seed}", "games.npz")
 
 
 def _row_at(frames: np.ndarray, seconds: float) -> int:
@@ -231,9 +267,25 @@ def summarise(rows: list, n_games: int = 90) -> dict:
                 people_n=len(same), people_accuracy=s_ok / len(same) if same else float("nan"),
                 fisher_p_vs_people=float(p),
                 **{f"bits_{s}s": float(np.mean([r[f"bits_{s}s"] for r in rs])) for s in SECONDS},
-                mismatched_bits_30s=float(np.mean([r["mismatched_bits_30s"] for r in rs])))
+                mismatched_bits_30s=float(np.mean([r["mismatched_bits_30s"] for r in rs])),
+                curves=curves(rs))
         table[q] = entry
     return table
+
+
+def curves(rows: list) -> dict:
+    """The mean over games ``rows`` (one agent's, one question) of the MAP answer's accuracy
+    and the target bits after the passive window and each step: ``time_s`` (seconds into the
+    trial), ``accuracy``, ``bits`` (lists, 4 decimals)."""
+    n = len(rows[0]["bits_over_time"])
+    if any(len(r["bits_over_time"]) != n for r in rows):
+        raise ValueError("curves: the games have different numbers of steps")
+    step = 10 if n > bramley.N_ACTIONS + 1 else 40
+    t = (PASSIVE_FRAMES + step * np.arange(n)) / 60.0
+    return dict(time_s=[round(float(x), 4) for x in t],
+                accuracy=[round(float(x), 4) for x in
+                          np.mean([r["correct_over_time"] for r in rows], 0)],
+                bits=[round(float(x), 4) for x in np.mean([r["bits_over_time"] for r in rows], 0)])
 
 
 def markdown(table: dict) -> str:
@@ -252,7 +304,12 @@ def markdown(table: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def figure(rows: list, table: dict, path: str) -> None:
+def figure(table: dict, path: str, people_bits: Optional[dict] = None) -> None:
+    """Accuracy of the MAP answer (top) and target bits (bottom) over the trial, per question
+    (columns): each agent's mean curve (``table[q]["agents"][a]["curves"]``), the people's
+    accuracy at 30 s (dashed) and chance; ``people_bits`` {question: (time_s, bits)} adds a
+    people's bits curve (the recorded Exp 1 trials scored by the observer). Written
+    atomically to ``path`` (a PNG)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -262,27 +319,85 @@ def figure(rows: list, table: dict, path: str) -> None:
     agents = sorted({a for q in QUESTIONS for a in table[q]["agents"]})
     colour = {a: f"C{i}" for i, a in enumerate(agents)}  # one colour per agent in every panel
     for col, q in enumerate(QUESTIONS):
-        for agent in table[q]["agents"]:
-            rs = [r for r in rows if r["question"] == q and r["agent"] == agent]
-            step = 10 if len(rs[0]["bits_over_time"]) > bramley.N_ACTIONS + 1 else 40
-            t = (PASSIVE_FRAMES + step * np.arange(len(rs[0]["bits_over_time"]))) / 60.0
-            axes[0, col].plot(t, np.mean([r["correct_over_time"] for r in rs], 0), label=agent,
-                              color=colour[agent])
-            axes[1, col].plot(t, np.mean([r["bits_over_time"] for r in rs], 0), label=agent,
-                              color=colour[agent])
+        for agent, a in table[q]["agents"].items():
+            c = a["curves"]
+            axes[0, col].plot(c["time_s"], c["accuracy"], label=agent, color=colour[agent])
+            axes[1, col].plot(c["time_s"], c["bits"], label=agent, color=colour[agent])
         axes[0, col].axhline(table[q]["people"]["accuracy"], color="k", ls="--",
-                             label="people at 30 s")
+                             label="people's answers (Exp 2)")
         axes[0, col].axhline(1 / 3, color="grey", ls=":", label="chance")
+        if people_bits and q in people_bits:
+            t, b = people_bits[q]
+            axes[1, col].plot(t, b, color="k", ls="--", label="people's play (Exp 1, recorded)")
+        axes[1, col].axhline(math.log2(3), color="grey", ls=":", lw=0.8)
         axes[0, col].set_title(f"{q} question")
         axes[0, col].set_ylabel("accuracy of the MAP answer")
         axes[1, col].set_ylabel("target bits")
         axes[1, col].set_xlabel("seconds into the trial")
-    for ax in axes[0]:
-        ax.legend(fontsize=8, loc="lower right")
+    for ax in axes.ravel():
+        ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     fig.savefig(path + ".tmp.png", dpi=100)
     plt.close(fig)
     os.replace(path + ".tmp.png", path)
+
+
+def people_curves(windows_csv, seconds: float = 30.0) -> dict:
+    """{question: dict(time_s, bits, games)}: the mean over games of the target bits (the
+    question's entropy drop since frame 0) in a ``score_humans`` windows table (the recorded
+    Exp 1 trials scored by the observer, people's own play), up to ``seconds``."""
+    import pandas as pd
+
+    df = pd.read_csv(windows_csv)
+    need = {"game", "time_s"} | {f"{q}_entropy" for q in QUESTIONS}
+    if not need <= set(df.columns):
+        raise ValueError(f"{windows_csv}: not a score_humans windows table (missing "
+                         f"{sorted(need - set(df.columns))})")
+    out = {}
+    for q in QUESTIONS:
+        per = []
+        for _, d in df.groupby("game", sort=False):
+            d = d[d.time_s <= seconds + 1e-9]
+            ent = d[f"{q}_entropy"].to_numpy(float)
+            per.append((d.time_s.to_numpy(float), ent[0] - ent))
+        n = min(len(t) for t, _ in per)
+        out[q] = dict(time_s=[round(float(x), 4) for x in per[0][0][:n]],
+                      bits=[round(float(x), 4) for x in np.mean([b[:n] for _, b in per], 0)],
+                      games=len(per))
+    return out
+
+
+def reproduce_stage(out, source=None) -> dict:
+    """The human benchmark's section of ``experiments.reproduce``: reads a benchmark's
+    results (``source``/human_benchmark.json, default the benchmark of record in
+    docs/results/humans) rather than playing its hours of games, draws
+    ``out/humans/human_benchmark.png`` (accuracy and bits over the trial, people against each
+    agent, per question) and returns the table (without its curves) for stats.json."""
+    from experiments import runs
+
+    source = Path(source) if source else RESULTS
+    path = source / "human_benchmark.json"
+    if not path.exists():
+        raise FileNotFoundError(f"no human_benchmark.json in {source} (python -m "
+                                "experiments.human_benchmark --out DIR writes one)")
+    bench = json.loads(path.read_text())
+    table = bench.get("table", {})
+    if set(table) != set(QUESTIONS) or any("curves" not in a for q in QUESTIONS
+                                           for a in table[q]["agents"].values()):
+        raise ValueError(f"{path}: not a human benchmark table with both questions and each "
+                         "agent's curves (rerun python -m experiments.human_benchmark --resume)")
+    folder = Path(out) / "humans"
+    folder.mkdir(parents=True, exist_ok=True)
+    people = bench.get("people_recorded")
+    figure(table, str(folder / "human_benchmark.png"),
+           {q: (c["time_s"], c["bits"]) for q, c in people.items()} if people else None)
+    runs.atomic_write_text(folder / "human_benchmark.json", json.dumps(bench, indent=1))
+    slim = {q: dict(people=e["people"], agents={a: {k: v for k, v in d.items() if k != "curves"}
+                                                for a, d in e["agents"].items()})
+            for q, e in table.items()}
+    return dict(source=str(source), games=bench.get("games"), table=slim,
+                people_recorded={q: dict(games=c["games"], bits_30s=c["bits"][-1])
+                                 for q, c in people.items()} if people else None)
 
 
 def read_rows(path) -> list:
@@ -301,11 +416,16 @@ def read_rows(path) -> list:
     for r in rows:
         groups.setdefault((r["agent"], r["question"], r["seed"]), []).append(r)
     kept = [r for g in groups.values() if len(g) == g[0].get("n_games", -1) for r in g]
+    _write_rows(path, kept)
+    return kept
+
+
+def _write_rows(path, rows) -> None:
+    """``path`` (a games.jsonl) holding ``rows``, written atomically."""
     with open(path + ".tmp", "w") as f:
-        for r in kept:
+        for r in rows:
             f.write(json.dumps(r) + "\n")
     os.replace(path + ".tmp", path)
-    return kept
 
 
 def _write_json(path, obj):
@@ -326,6 +446,9 @@ def main(argv=None):
                     help="trained runs on hypotheses=bramley2018 to add")
     ap.add_argument("--resume", action="store_true",
                     help="keep DIR/games.jsonl's games and play only what it lacks")
+    ap.add_argument("--people-windows", metavar="WINDOWS.csv",
+                    help="score_humans' windows table of recorded trials: their bits over "
+                         "time join the figure (kept in the table on a later --resume)")
     args = ap.parse_args(argv)
     agents = [a for a in args.agents.split(",") if a]
     bad = [a for a in agents if a not in AGENTS]
@@ -335,6 +458,8 @@ def main(argv=None):
         ap.error("--games must be in 1..90")
     if args.seeds < 1:
         ap.error("--seeds must be >= 1")
+    if args.people_windows and not os.path.exists(args.people_windows):
+        ap.error(f"--people-windows: no such file {args.people_windows}")
     runs = [load_run(d) for d in args.run]
     os.makedirs(args.out, exist_ok=True)
     trials = bramley.conditions("test")
@@ -342,36 +467,61 @@ def main(argv=None):
     rows = read_rows(jsonl) if args.resume else []
     if not args.resume:
         open(jsonl, "w").close()
-    done = {(r["agent"], r["question"], r["seed"]) for r in rows}
+        shutil.rmtree(os.path.join(args.out, "logs"), ignore_errors=True)
     jobs = [(agent, q, seed, None) for agent in agents for q in QUESTIONS
             for seed in (range(args.seeds) if agent in ("random", "mouse_random") else (0,))]
     # a trained run plays the question it learned
     jobs += [(agent, task, seed, (kind, obs, policy))
              for agent, kind, obs, policy, seed, task in runs]
+    # a group is done when its rows and its frame logs are both there; one of this call's
+    # groups that lacks its logs is played again and its rows replaced once it is
+    group = lambda r: (r["agent"], r["question"], r["seed"])  # noqa: E731
+    done = {group(r) for r in rows}
     for agent, q, seed, run in jobs:
-        if (agent, q, seed) in done:
+        key = (agent, q, seed)
+        if key in done and os.path.exists(log_path(args.out, agent, q, seed)):
             continue
         t0 = time.time()
         games = play_agent(agent, q, seed, args.games, args.planner_top_k,
                            args.planner_candidates, run=run)
         new = game_rows(agent, q, seed, games, trials.participant, trials.world_id)
-        rows.extend(new)
-        with open(jsonl, "a") as f:
-            for r in new:
-                f.write(json.dumps(r) + "\n")
-        print(json.dumps(dict(agent=agent, question=q, seed=seed, games=len(new),
-                              accuracy=float(np.mean([r["correct"] for r in new])),
-                              seconds=round(time.time() - t0, 1))), flush=True)
+        save_logs(log_path(args.out, agent, q, seed), game_logs(agent, q, seed, games))
+        before = [r for r in rows if group(r) == key]
+        if before:
+            rows = [r for r in rows if group(r) != key] + new
+            _write_rows(jsonl, rows)
+        else:
+            rows.extend(new)
+            with open(jsonl, "a") as f:
+                for r in new:
+                    f.write(json.dumps(r) + "\n")
+        line = dict(agent=agent, question=q, seed=seed, games=len(new),
+                    accuracy=float(np.mean([r["correct"] for r in new])),
+                    seconds=round(time.time() - t0, 1))
+        if before:  # played again for its logs: how far the new rows are from the old
+            by_game = {r["game"]: r for r in before}
+            line["replayed_max_bits_change"] = max(
+                abs(a - b) for r in new if r["game"] in by_game
+                for a, b in zip(r["bits_over_time"], by_game[r["game"]]["bits_over_time"]))
+            line["replayed_answers_changed"] = sum(
+                r["answer"] != by_game[r["game"]]["answer"] for r in new if r["game"] in by_game)
+        print(json.dumps(line), flush=True)
     table = summarise(rows, max([r.get("n_games", args.games) for r in rows] + [args.games]))
-    _write_json(os.path.join(args.out, "human_benchmark.json"),
-                dict(games=args.games, seeds=args.seeds, planner_top_k=args.planner_top_k,
-                     planner_candidates=args.planner_candidates, table=table))
+    bench_json = os.path.join(args.out, "human_benchmark.json")
+    people = people_curves(args.people_windows) if args.people_windows else None
+    if people is None and args.resume and os.path.exists(bench_json):
+        people = json.loads(open(bench_json).read()).get("people_recorded")
+    _write_json(bench_json, dict(games=args.games, seeds=args.seeds,
+                                 planner_top_k=args.planner_top_k,
+                                 planner_candidates=args.planner_candidates, table=table,
+                                 **({"people_recorded": people} if people else {})))
     text = markdown(table)
     with open(os.path.join(args.out, "human_benchmark.md.tmp"), "w") as f:
         f.write(text)
     os.replace(os.path.join(args.out, "human_benchmark.md.tmp"),
                os.path.join(args.out, "human_benchmark.md"))
-    figure(rows, table, os.path.join(args.out, "human_benchmark.png"))
+    figure(table, os.path.join(args.out, "human_benchmark.png"),
+           {q: (c["time_s"], c["bits"]) for q, c in people.items()} if people else None)
     print(text)
 
 

@@ -206,6 +206,94 @@ def test_human_benchmark_tables_from_game_arrays():
     assert "| mass | random | 3 | 0.67 |" in hb.markdown(table)
     fewer = hb.summarise(rows[:2], 3)["mass"]["agents"]["random"]
     assert fewer["people_n"] == 2 and fewer["n"] == 2
+    # the curves: the mean over games after the passive window and each action
+    c = a["curves"]
+    assert len(c["time_s"]) == steps + 1 and c["time_s"][0] == pytest.approx(40 / 60, abs=1e-4)
+    # game 2's uniform start already argmaxes to its truth (A); game 0 is right from row 10
+    assert c["accuracy"][9] == pytest.approx(1 / 3, abs=1e-4)
+    assert c["accuracy"][10] == pytest.approx(2 / 3, abs=1e-4) == c["accuracy"][20]
+    assert c["bits"][-1] == pytest.approx(2 * gain / 3, abs=1e-4)
+
+
+def test_human_benchmark_report_section_reads_a_benchmark(tmp_path):
+    """reproduce --humans: the section is drawn from a benchmark's human_benchmark.json (its
+    table and curves), with the people's recorded bits where it holds them; a folder without
+    one, or a table without curves, is refused."""
+    import json as _json
+
+    import pandas as pd
+
+    from experiments import human_benchmark as hb
+    from experiments.report import humans_section
+
+    n, steps = 4, bramley.N_ACTIONS
+    frames = hb.PASSIVE_FRAMES + 40 * np.arange(steps + 1)
+    lq = np.log(np.full((n, steps + 1, 3), 1 / 3))
+    truth = np.array([0, 1, 2, 0])
+    lq[:, 5:] = np.log(0.01)
+    lq[np.arange(n), 5:, truth] = np.log(0.98)  # every game right from row 5
+    games = dict(log_mass=lq, log_force=lq, target_bits=np.zeros((n, steps)),
+                 mismatched_bits=np.zeros((n, steps)), frames=frames, truth_mass=truth,
+                 truth_force=truth)
+    trials = bramley.conditions("test")
+    rows = [r for q in ("mass", "force")
+            for r in hb.game_rows("random", q, 0, games, trials.participant, trials.world_id)]
+    table = hb.summarise(rows, n)
+    # the people's bits from a score_humans windows table: two games, entropy falling
+    win = pd.DataFrame([dict(game=g, frame=f, time_s=f / 60, mass_entropy=1.5 - 0.001 * f * (g + 1),
+                             force_entropy=1.5, mass_p_truth=0.5, force_p_truth=0.5)
+                        for g in (0, 1) for f in range(0, 2000, 10)])
+    win.to_csv(tmp_path / "windows.csv", index=False)
+    people = hb.people_curves(tmp_path / "windows.csv")
+    assert people["mass"]["games"] == 2 and people["mass"]["time_s"][-1] == pytest.approx(30.0)
+    assert people["mass"]["bits"][-1] == pytest.approx(0.001 * 1800 * 1.5, abs=1e-3)
+    assert people["force"]["bits"][-1] == 0
+    with pytest.raises(ValueError, match="not a score_humans windows table"):
+        win.drop(columns="force_entropy").to_csv(tmp_path / "bad.csv", index=False)
+        hb.people_curves(tmp_path / "bad.csv")
+    src = tmp_path / "bench"
+    src.mkdir()
+    (src / "human_benchmark.json").write_text(_json.dumps(dict(games=n, table=table,
+                                                               people_recorded=people)))
+    result = hb.reproduce_stage(tmp_path / "out", src)
+    assert (tmp_path / "out" / "humans" / "human_benchmark.png").stat().st_size > 10_000
+    assert "curves" not in result["table"]["mass"]["agents"]["random"]
+    assert result["people_recorded"]["mass"]["games"] == 2
+    text = "\n".join(humans_section(result))
+    for line in hb.markdown(table).splitlines():
+        assert line in text
+    assert "![humans](humans/human_benchmark.png)" in text
+    acc = table["mass"]["agents"]["random"]
+    above = acc["accuracy"] > acc["people_accuracy"] and acc["fisher_p_vs_people"] < 0.05
+    assert f"at p < 0.05: {int(above)} of 1 agents" in text
+    assert humans_section(None) == []
+    with pytest.raises(FileNotFoundError, match="no human_benchmark.json"):
+        hb.reproduce_stage(tmp_path / "out", tmp_path / "nowhere")
+    del table["force"]["agents"]["random"]["curves"]
+    (src / "human_benchmark.json").write_text(_json.dumps(dict(games=n, table=table)))
+    with pytest.raises(ValueError, match="curves"):
+        hb.reproduce_stage(tmp_path / "out", src)
+
+
+@pytest.mark.slow
+def test_human_benchmark_logs_are_the_games_played():
+    """The benchmark's frame logs (human_benchmark.game_logs, through experiments.gamelogs)
+    are its games: the first two discrete games played again through PhysimEnv.step, action
+    by action, give the logged frames; the logs carry the preset's world and the rewards."""
+    from experiments import gamelogs
+    from experiments import human_benchmark as hb
+
+    env = bramley.make_env("force", "test", kind="discrete")
+    acts = np.random.default_rng(0).integers(0, 645, size=(2, 5))
+    games = dict(actions=acts, held=acts % 5, target_bits=np.full((2, 5), 0.1),
+                 mismatched_bits=np.zeros((2, 5)), kind="discrete", env=env)
+    logs = hb.game_logs("random", "force", 3, games)
+    assert [g.world for g in logs] == [bramley.NAME] * 2 and logs[0].meta["seed"] == 3
+    assert logs[0].n_frames == 40 + 5 * 40 + 1 and logs[0].task == "force"
+    assert logs[0].meta["segments"]["target_bits"] == pytest.approx([0.1] * 5)
+    rows = [dict(condition=i, actions=[int(a) for a in acts[i]]) for i in range(2)]
+    check = gamelogs.check_replay(env, rows, logs, 2)
+    assert check["max_position_error_m"] < 1e-5 and check["max_speed_error_m_s"] < 1e-4
 
 
 def test_answers_in_the_papers_world_are_text_and_judged_as_written():
