@@ -242,6 +242,36 @@ def strategy_section(result) -> list[str]:
                        "(the coders' labels of Bramley et al.'s Exp 2).", ""] + text[2:] + [""]
 
 
+def humans_section(result) -> list[str]:
+    """The human benchmark's section (experiments.human_benchmark.reproduce_stage): people
+    against each agent on Bramley et al. (2018)'s task, with its figure; none without."""
+    if not result:
+        return []
+    from experiments.human_benchmark import markdown
+
+    table = result["table"]
+    out = ["## People against agents: Bramley et al. (2018)'s task", "",
+           f"From the human benchmark in `{result['source']}` (`python -m "
+           "experiments.human_benchmark`; docs/humans.md), not played again here: the agents "
+           "on the 90 start states of Exp 2's 10 test participants, once per question, 30 s "
+           "each, in the `bramley2018` world. An agent's answer is the ideal observer's MAP "
+           "answer from that agent's play; the people's is their own judgment (chance 1/3). "
+           "Fisher's exact test against the people's answers on the same trials.", "",
+           "![humans](humans/human_benchmark.png)", "",
+           "Accuracy of the MAP answer (top) and target bits (bottom) over the trial, per "
+           "question; dashed: the people's accuracy at 30 s and, in the bits panels, the "
+           "observer's bits on the recorded Exp 1 trials of one person where the benchmark "
+           "holds them.", "",
+           *markdown(table).splitlines(), ""]
+    for q, e in table.items():
+        above = [a for a, d in e["agents"].items()
+                 if d["accuracy"] > d["people_accuracy"] and d["fisher_p_vs_people"] < ALPHA]
+        out.append(f"- {q}: people {e['people']['accuracy']:.2f}; more accurate than the "
+                   f"people at p < {ALPHA}: {len(above)} of {len(e['agents'])} agents"
+                   + (f" ({', '.join(above)})" if above else "") + ".")
+    return out + [""]
+
+
 def render_report(settings: dict, f: dict, figures: dict[str, str]) -> str:
     """Markdown of the whole report. ``settings``: the reproduction's settings and timings;
     ``figures``: name -> relative path of each PNG."""
@@ -291,6 +321,7 @@ def render_report(settings: dict, f: dict, figures: dict[str, str]) -> str:
     out += _section_loss(f, tasks, models)
     out += _section_behaviour(f, tasks, focus)
     out += strategy_section(f.get("strategies"))
+    out += humans_section(f.get("humans"))
     out += _timing_lines(s)
     return "\n".join(out) + "\n"
 

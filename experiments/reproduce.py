@@ -2,7 +2,7 @@
 
     python -m experiments.reproduce [--quick | --full] --out DIR [--jobs J]
         [--episodes N] [--seeds K] [--preset {paper,fast}] [--no-planner]
-        [--belief-episodes N] [--no-belief] [--no-search] [--no-compile-cache]
+        [--belief-episodes N] [--no-belief] [--no-search] [--no-compile-cache] [--humans [DIR]]
 
 Trains the paper's three models (MLP, MLP + target network, RQN) and the belief-aware agent
 (model ``belief``, its own preset and budget) on both tasks (``experiments.train``, one
@@ -27,6 +27,11 @@ conditions, times one decision of the belief network against the planner's scori
   test game's control periods classified (:mod:`physim.strategies`; the games' frames are the
   ``games.npz`` that ``experiments.evaluate`` writes), the mixes against the people's,
   mass against force, bits per strategy-second; the grain agreement with more than one seed;
+* ``humans/`` (``--humans [DIR]``, always in ``--full``): the human benchmark's section
+  (:func:`experiments.human_benchmark.reproduce_stage`), read from DIR (an
+  ``experiments.human_benchmark`` output; default docs/results/humans, the benchmark of
+  record) rather than played again: its table and ``humans/human_benchmark.png``, accuracy
+  and bits over the trial, people against each agent, per question;
 * ``figures/fig3a.png`` .. ``fig4c.png`` and ``agents.png`` (the agents side by side;
   :mod:`experiments.figures`), ``stats.json`` (every
   number of the report, :mod:`experiments.findings`), ``report.md`` (each figure and number
@@ -102,6 +107,9 @@ class Scale:
     # best actions, each simulated over the 32 most probable hypotheses (0: not); the 32 is
     # agents.planning.search.SearchConfig.hypotheses, evaluate's --search-hypotheses default
     search: int = SEARCH_PROPOSALS
+    # the human benchmark's section: the folder of an experiments.human_benchmark run to read
+    # ("" none; --full: docs/results/humans, the benchmark of record)
+    humans: str = ""
 
     def models(self) -> tuple[str, ...]:
         """The trained models of this reproduction, in the report's order."""
@@ -123,7 +131,7 @@ class Scale:
 SCALES = dict(quick=Scale(episodes=60, seeds=1, planner_top_k=2, planner_candidates=8,
                           random_train=False, belief_episodes=QUICK_BELIEF_EPISODES,
                           decision_cost=False),
-              full=Scale(episodes=1000, seeds=3))
+              full=Scale(episodes=1000, seeds=3, humans="docs/results/humans"))
 
 
 def run_dir(out: Path, task: str, model: str) -> Path:
@@ -371,6 +379,11 @@ def analyse(out: Path, scale: Scale, settings: dict) -> dict:
     strat = strategies.reproduce_stage(out, grain=scale.seeds > 1)
     if strat is not None:
         f["strategies"] = strat
+    if scale.humans:  # the human benchmark's results, read (experiments.human_benchmark)
+        from experiments import human_benchmark
+        src = Path(scale.humans)
+        src = src if src.is_absolute() else Path(__file__).resolve().parents[1] / src
+        f["humans"] = human_benchmark.reproduce_stage(out, src)
     runs.atomic_write_text(out / "stats.json", json.dumps(f, indent=1))
     runs.atomic_write_text(out / "report.md", report.render_report(settings, f, paths))
     return f
@@ -432,6 +445,10 @@ def main(argv=None):
     ap.add_argument("--preset", choices=[p for p in PRESETS if p != "belief"],
                     help="override the paper models' training preset")
     ap.add_argument("--no-planner", action="store_true", help="skip the EIG planner")
+    ap.add_argument("--humans", nargs="?", const="docs/results/humans", metavar="DIR",
+                    help="add the human benchmark's section, read from DIR (an "
+                         "experiments.human_benchmark output; default docs/results/humans, "
+                         "the benchmark of record; always in --full)")
     ap.add_argument("--no-train", action="store_true",
                     help="train nothing: evaluate and report the checkpoints in --out as they "
                          "are (e.g. while a --full run is still training)")
@@ -460,12 +477,19 @@ def main(argv=None):
         over["decision_cost"] = True
     if args.no_train:
         over["train"] = False
+    if args.humans:
+        over["humans"] = args.humans
     scale = dataclasses.replace(scale, **over)
     if scale.episodes < 1 or scale.seeds < 1 or args.jobs < 1 or (
             scale.belief_episodes is not None and scale.belief_episodes < 1):
         ap.error("--episodes, --belief-episodes, --seeds and --jobs must be >= 1")
     if args.out.exists() and not args.out.is_dir():
         ap.error(f"--out {args.out} exists and is not a directory")
+    if scale.humans:  # a missing benchmark fails here, before any job starts
+        src = Path(scale.humans)
+        src = src if src.is_absolute() else Path(__file__).resolve().parents[1] / src
+        if not (src / "human_benchmark.json").exists():
+            ap.error(f"--humans: no human_benchmark.json in {src}")
     try:  # a bad hypothesis space or frame count fails here, before any job starts
         from agents.dqn.config import make_config
         make_config(scale.preset, hypotheses=scale.hypotheses, n_frames=scale.n_frames)
