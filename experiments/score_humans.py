@@ -14,7 +14,11 @@ hypothesis space: the reference 1,024 hypotheses for ``paper``, the 2,187 of
 * ``DIR/windows.csv`` (and ``windows.parquet``): one row per game and window: the entropy of
   each question's marginal and the probability of the true answer after that window;
 * ``DIR/games.npz``: the games as read (physim.gamelog), for the strategy classifier;
-* ``DIR/report.md``: per world and question, the players' accuracy beside the observer's;
+* ``DIR/strategies.json``: the strategy classifier's mix (``physim.strategies``) per player
+  kind (people, or the lab's bots by policy), world and question, beside the coders' shares
+  of Exp 2 and with the total variation distance to them (:func:`strategy_lines`);
+* ``DIR/report.md``: per world and question, the players' accuracy beside the observer's,
+  and the strategy mix beside the coders';
   with ``--agents DIR ...``, also the players beside each agent: frames to 95% of the
   question's entropy and bits after 5, 10 and 30 s (:func:`agent_rows`).
 
@@ -298,6 +302,34 @@ def people_against_agents(trials, agents) -> list[str]:
     return lines
 
 
+def who(log: GameLog) -> str:
+    """Who played a game, for the strategy table: ``lab bot (<policy>)`` for the lab's bots
+    (``meta["client"]["bot"]``), ``people`` otherwise."""
+    bot = (log.meta.get("client") or {}).get("bot")
+    return f"lab bot ({bot})" if bot else "people"
+
+
+def strategy_lines(logs, out=None) -> list[str]:
+    """The strategy classifier's mix of the games (``experiments.strategies.mix_rows``) per
+    world, question and player kind (:func:`who`), under the coders' shares of Bramley et al.'s
+    Exp 2, with the total variation distance to each goal's; also written as
+    ``out/strategies.json`` where ``out`` is given."""
+    from experiments import runs
+    from experiments.strategies import human_shares, mix_lines, mix_rows
+
+    human = human_shares()
+    rows = mix_rows(logs, key=lambda g: (who(g), g.world, g.task), human=human)
+    if out is not None:
+        import json
+        runs.atomic_write_text(os.path.join(out, "strategies.json"),
+                               json.dumps(dict(human=human, groups=rows), indent=1) + "\n")
+    return (["The classifier's labels (`physim.strategies`, primary labels, % of control "
+             "periods) beside the coders' labels of Exp 2. No Exp 2 frames are public, so the "
+             "two are compared as shares, not period by period. A game asked both questions "
+             "(Exp 1) is set against both goals' mixes.", ""]
+            + mix_lines(rows, human))
+
+
 def read_games(args) -> list[GameLog]:
     if args.import_bramley:
         if not args.truth:
@@ -340,6 +372,7 @@ def main(argv=None):
     save_logs(os.path.join(args.out, "games.npz"), logs)
     lines = ["# Recorded games scored by the observer", "", f"{len(logs)} games.", ""]
     lines += report_lines(trials)
+    lines += ["", "## Strategies", ""] + strategy_lines(logs, args.out)
     if args.agents:
         lines += ["", "## Players against agents", "",
                   "Frames count from the trial's start (the agents' 40-frame passive window "

@@ -341,6 +341,60 @@ def grain_agreement(logs, cfg: S.StrategyConfig = S.StrategyConfig()) -> dict:
     return out
 
 
+def mix_rows(logs, cfg: S.StrategyConfig = S.StrategyConfig(), key=None,
+             human: Optional[dict] = None) -> list[dict]:
+    """The classifier's mix of games ``logs`` per group beside the coders' shares: one dict
+    per group (``key(log)``, default (world, task), in first-seen order) with ``group``,
+    ``world``, ``task``, ``games``, ``players``, ``periods``, ``shares`` and ``strict_shares``
+    (of periods, per code) and ``tv`` {goal: total variation distance to the coders' shares of
+    that goal} (both goals for a game asked both questions, its own goal otherwise)."""
+    logs = list(logs)
+    if not logs:
+        raise ValueError("mix_rows: no games")
+    key = key or (lambda g: (g.world, g.task))
+    human = human_shares() if human is None else human
+    p = S.classify(logs, cfg)
+    groups: dict = {}
+    for i, g in enumerate(logs):
+        groups.setdefault(key(g), []).append(i)
+    rows = []
+    for k, idx in groups.items():
+        mine = np.isin(p.game, idx)
+        shares = S.period_shares(p.primary[mine])
+        strict = S.period_shares(p.label[mine])
+        task = logs[idx[0]].task
+        goals = [task] if task in human else [gl for gl in ("mass", "force") if gl in human]
+        tv = {gl: round(S.total_variation(shares, [human[gl]["shares"][c] for c in S.CODES]), 4)
+              for gl in goals} if mine.any() else {}
+        rows.append(dict(group=list(k) if isinstance(k, tuple) else k,
+                         world=logs[idx[0]].world, task=task, games=len(idx),
+                         players=len({logs[i].player for i in idx}), periods=int(mine.sum()),
+                         shares=_shares_dict(shares), strict_shares=_shares_dict(strict), tv=tv))
+    return rows
+
+
+def mix_lines(rows: list, human: Optional[dict] = None, label=None) -> list[str]:
+    """:func:`mix_rows` as a markdown table under the coders' rows (% of periods, primary
+    labels; TV to the coders' mix of the goal named)."""
+    human = human_shares() if human is None else human
+    label = label or (lambda r: " / ".join(map(str, r["group"])) if isinstance(r["group"], list)
+                      else str(r["group"]))
+    lines = ["| games of | games | players | periods | " + " | ".join(S.LETTERS)
+             + " | TV to the coders' mass mix | TV to their force mix |",
+             "|---|---|---|---|" + "---|" * len(S.CODES) + "---|---|"]
+    for gl in ("mass", "force"):
+        h = human.get(gl)
+        if h:
+            lines.append(f"| **people, {gl} goal (coders, Exp 2)** | | | {h['periods']} | "
+                         + " | ".join(_pct(h["shares"][c]) for c in S.CODES) + " | | |")
+    for r in rows:
+        tv = [f"{r['tv'][gl]:.2f}" if gl in r["tv"] else "" for gl in ("mass", "force")]
+        lines.append(f"| {label(r)} | {r['games']} | {r['players']} | {r['periods']} | "
+                     + " | ".join(_pct(r["shares"][c]) for c in S.CODES) + " | "
+                     + " | ".join(tv) + " |")
+    return lines
+
+
 # --- report ---------------------------------------------------------------------------------
 
 

@@ -191,3 +191,33 @@ def test_regrain_replays_as_logged_and_at_the_mouse_grain(games):
     pa, pb = S.classify(same), S.classify(coarse)
     np.testing.assert_array_equal(pa.label, pb.label)
     assert [S.CODES[x] for x in pa.label] == ["throwing", "launching", "shaking"]
+
+
+def test_mix_rows_group_the_games_and_measure_the_distance_to_the_coders(games, periods):
+    """experiments.strategies.mix_rows: each group's shares are its games' primary labels,
+    the TV is to its own goal's coders' mix (both goals for a game asked both questions)."""
+    import dataclasses
+
+    from experiments.strategies import human_shares, mix_lines, mix_rows
+
+    logs = [dataclasses.replace(g, task="both" if i % 3 == 0 else ("mass" if i % 3 == 1
+                                                                   else "force"))
+            for i, g in enumerate(games.values())]
+    human = human_shares()
+    rows = mix_rows(logs, key=lambda g: (g.world, g.task), human=human)
+    assert sum(r["games"] for r in rows) == len(logs)
+    assert sum(r["periods"] for r in rows) == len(periods.game)
+    for r in rows:
+        idx = [i for i, g in enumerate(logs) if (g.world, g.task) == tuple(r["group"])]
+        want = S.period_shares(periods.primary[np.isin(periods.game, idx)])
+        np.testing.assert_allclose([r["shares"][c] for c in S.CODES], want, atol=1e-4)
+        goals = ["mass", "force"] if r["task"] == "both" else [r["task"]]
+        assert sorted(r["tv"]) == sorted(goals)
+        for gl in goals:
+            tv = S.total_variation(want, [human[gl]["shares"][c] for c in S.CODES])
+            assert r["tv"][gl] == pytest.approx(tv, abs=1e-4)
+    lines = mix_lines(rows, human)
+    assert len(lines) == 2 + 2 + len(rows)  # header, the coders' two goals, one per group
+    assert lines[2].startswith("| **people, mass goal (coders, Exp 2)** | | | 1415 |")
+    with pytest.raises(ValueError, match="no games"):
+        mix_rows([])
