@@ -168,6 +168,7 @@ def play_agent(agent: str, target: str, seed: int, n_games: int, top_k: int = 2,
     pol = pol or _policy(agent, env, top_k, candidates, target)
     conditions = np.arange(n_games, dtype=np.int32)
     key_env = env if kind == "mouse" else env.program_key
+    key_env.reset_to(0)  # the start states' reset table, built outside the trace below
     out = _play_fn(key_env, pol.act, n_steps, kind == "mouse")(
         pol.params, jax.random.PRNGKey(seed), jnp.asarray(conditions), env.target_index
         if kind != "mouse" else jnp.int32(0))
