@@ -291,6 +291,12 @@ def claims(result: dict, alpha: float = 0.05) -> dict:
             **en, verdict="holds" if en["force"] > en["mass"] and en["p"] < alpha
             else "does not hold")
     strategies = list(S.PREDICATES)
+    for tk in ("mass", "force"):  # the distance needs no rewards
+        tv = {pl: e[tk]["tv_to_people"] for pl, e in result["policies"].items()
+              if tk in e and "tv_to_people" in e[tk]}
+        if tv:
+            pl = min(tv, key=tv.get)
+            out["closest_to_people"][tk] = dict(policy=pl, tv=tv[pl], all=tv)
     for tk, info in result.get("information", {}).items():
         rated = {c: info[c]["target_bits_per_s"] for c in strategies
                  if info[c]["target_bits_per_s"] is not None and info[c]["seconds"] >= 5}
@@ -299,11 +305,6 @@ def claims(result: dict, alpha: float = 0.05) -> dict:
         best = max(rated, key=rated.get)
         out["most_informative"][tk] = dict(strategy=best, target_bits_per_s=rated[best],
                                            rates=rated)
-        tv = {pl: e[tk]["tv_to_people"] for pl, e in result["policies"].items()
-              if tk in e and "tv_to_people" in e[tk]}
-        if tv:
-            pl = min(tv, key=tv.get)
-            out["closest_to_people"][tk] = dict(policy=pl, tv=tv[pl], all=tv)
         out["best_mix_is_what_agents_do"][tk] = {}
         for pl, e in result["policies"].items():
             if tk not in e:
@@ -392,6 +393,30 @@ def mix_lines(rows: list, human: Optional[dict] = None, label=None) -> list[str]
         lines.append(f"| {label(r)} | {r['games']} | {r['players']} | {r['periods']} | "
                      + " | ".join(_pct(r["shares"][c]) for c in S.CODES) + " | "
                      + " | ".join(tv) + " |")
+    return lines
+
+
+def people_table(result: dict) -> list[str]:
+    """An :func:`analyse` result as one compact markdown table: per goal, the coders' shares,
+    then every policy's (primary labels, % of periods) with its total variation distance to
+    the coders' and, per goal, the closest policy marked "(closest)"."""
+    lines = ["| goal | policy | games | periods | " + " | ".join(S.LETTERS) + " | TV |",
+             "|---|---|---|---|" + "---|" * len(S.CODES) + "---|"]
+    for tk in ("mass", "force"):
+        h = result["human"].get(tk)
+        if not h:
+            continue
+        lines.append(f"| {tk} | **people (coders, Exp 2)** | | {h['periods']} | "
+                     + " | ".join(_pct(h["shares"][c]) for c in S.CODES) + " | |")
+        best = result["claims"]["closest_to_people"].get(tk, {}).get("policy")
+        for pl, e in result["policies"].items():
+            b = e.get(tk)
+            if not b or "tv_to_people" not in b:
+                continue
+            name = f"{pl} (closest)" if pl == best else pl
+            lines.append(f"| {tk} | {name} | {b['games']} | {b['periods']} | "
+                         + " | ".join(_pct(b["shares"][c]) for c in S.CODES)
+                         + f" | {b['tv_to_people']:.2f} |")
     return lines
 
 

@@ -221,3 +221,25 @@ def test_mix_rows_group_the_games_and_measure_the_distance_to_the_coders(games, 
     assert lines[2].startswith("| **people, mass goal (coders, Exp 2)** | | | 1415 |")
     with pytest.raises(ValueError, match="no games"):
         mix_rows([])
+
+
+def test_people_table_names_the_closest_policy(games):
+    """experiments.strategies.people_table: the coders' row, then every policy's shares and
+    TV per goal, the smallest TV marked "(closest)" (no rewards needed)."""
+    import dataclasses
+
+    from experiments.strategies import analyse, people_table
+
+    logs = [dataclasses.replace(g, task="mass" if i % 2 else "force",
+                                player="a" if i % 4 < 2 else "b")
+            for i, g in enumerate(games.values())]
+    result = analyse(logs, permutations=10)
+    lines = people_table(result)
+    for tk in ("mass", "force"):
+        tv = {pl: e[tk]["tv_to_people"] for pl, e in result["policies"].items() if tk in e}
+        best = min(tv, key=tv.get)
+        assert result["claims"]["closest_to_people"][tk]["policy"] == best
+        assert any(line.startswith(f"| {tk} | {best} (closest) |") for line in lines)
+        assert any(line.startswith(f"| {tk} | **people (coders, Exp 2)** |") for line in lines)
+    assert len(lines) == 2 + 2 + sum(len(e) - ("mass_vs_force" in e)
+                                     for e in result["policies"].values())
