@@ -1,5 +1,6 @@
 """The package layers: physim.physics < physim (the task) < agents (its shared modules) <
-the agent families agents.dqn, agents.mouse, agents.planning < experiments.
+the agent families agents.dqn, agents.mouse, agents.planning < agents.curiosity (a family
+built on agents.dqn's learner) < experiments.
 
 Each layer may import the ones below it and never one above: the engine imports nothing of
 the task, physim nothing of agents, agents' shared modules no family, a family no other
@@ -21,8 +22,8 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 # match wins. Layers of one rank are peers: neither imports the other.
 LAYERS = [("physim.physics", "physim/physics", 0), ("physim", "physim", 1),
           ("agents.dqn", "agents/dqn", 3), ("agents.mouse", "agents/mouse", 3),
-          ("agents.planning", "agents/planning", 3), ("agents", "agents", 2),
-          ("experiments", "experiments", 4)]
+          ("agents.planning", "agents/planning", 3), ("agents.curiosity", "agents/curiosity", 4),
+          ("agents", "agents", 2), ("experiments", "experiments", 5)]
 ORDER = [name for name, _, _ in LAYERS]
 RANK = {name: rank for name, _, rank in LAYERS}
 
