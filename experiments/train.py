@@ -56,6 +56,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
+from agents.curiosity import config as curiosity_config, training as curiosity_training
 from agents.dqn.config import (PRESETS, TrainConfig, default_episodes, default_preset,
                            make_config, make_env)
 from agents.dqn.networks import MODELS
@@ -93,11 +94,15 @@ def _records(rec, k: Optional[int], first_episode: int, episodes: int,
     ``episodes``, those past it)."""
     get = (lambda a: np.asarray(a)) if k is None else (lambda a: np.asarray(a)[k])
     n = int(get(rec.n))
+    # a family's own record fields (a curiosity run's intrinsic reward, ...) after the rest
+    extra = [f.name for f in dataclasses.fields(rec)
+             if f.name not in training.RECORD_FIELDS + ("n",)]
     rows = [dict(episode=first_episode + i, target_bits=float(get(rec.target_bits)[i]),
                  mismatched_bits=float(get(rec.mismatched_bits)[i]),
                  steps=int(get(rec.steps)[i]), loss=float(get(rec.loss)[i]),
                  epsilon=float(get(rec.epsilon)[i]), condition=int(get(rec.condition)[i]),
-                 seed=seed) for i in range(n)]
+                 seed=seed, **{name: float(get(getattr(rec, name))[i]) for name in extra})
+            for i in range(n)]
     cut = max(0, min(n, episodes - first_episode))
     return rows[:cut], rows[cut:]
 
@@ -145,7 +150,10 @@ def train(cfg: TrainConfig, dirs: list[Path], resume: bool = False, progress: bo
     n_seeds = len(dirs)
     vmapped = n_seeds > 1
     cfgs = [dataclasses.replace(cfg, seed=cfg.seed + k) for k in range(n_seeds)]
-    env = make_env(cfg, "train")
+    # the compiled loop of the run's family: Q-learning, or a curiosity agent's
+    curious = isinstance(cfg, curiosity_config.CuriosityConfig)
+    program = curiosity_training if curious else training
+    env = (curiosity_config.make_env if curious else make_env)(cfg, "train")
     layout = sharding.training_layout(cfg.n_envs, n_seeds if vmapped else None, devices)
     writer = jax.process_index() == 0  # several processes: one writes config and metrics
     # one seed's carry restored straight into its sharded layout (the seeds layout: whole)
@@ -160,10 +168,10 @@ def train(cfg: TrainConfig, dirs: list[Path], resume: bool = False, progress: bo
             runs.atomic_write_text(d / "config.json", c.to_json())
         restored = None
         if resume:
-            shapes = training.carry_shapes(c, env)
+            shapes = program.carry_shapes(c, env)
             template = sharding.abstract(shapes, one_layout.carry_shardings(shapes))
             restored = runs.restore_checkpoint(m, template)
-        carry = training.init_carry(c, env, jax.random.PRNGKey(c.seed)) if restored is None \
+        carry = program.init_carry(c, env, jax.random.PRNGKey(c.seed)) if restored is None \
             else restored
         if writer:
             _sync_metrics(d, int(sharding.fetch(carry.n_completed)), cfg.episodes)
@@ -176,7 +184,7 @@ def train(cfg: TrainConfig, dirs: list[Path], resume: bool = False, progress: bo
         # and share its compiled program (also through the persistent compilation cache)
         shardings = jax.devices()[0] if devices is None else devices[0]
     carry = sharding.put(carry, shardings)
-    chunk = training.make_chunk_fn(cfg, env, n_seeds if vmapped else None, layout)
+    chunk = program.make_chunk_fn(cfg, env, n_seeds if vmapped else None, layout)
 
     done = lambda: np.atleast_1d(sharding.fetch(carry.n_completed))
     start = int(done().min())
@@ -217,7 +225,8 @@ def train(cfg: TrainConfig, dirs: list[Path], resume: bool = False, progress: bo
                 last_save, saved = time.monotonic(), True
             bar.update(min(int(after.min()), cfg.episodes) - bar.n)
             if tail:
-                bar.set_postfix(target_bits=f"{np.mean([r['target_bits'] for r in tail]):.2f}")
+                what = "intrinsic" if curious else "target_bits"
+                bar.set_postfix({what: f"{np.mean([r[what] for r in tail]):.2f}"})
     except KeyboardInterrupt:
         if not saved:
             try:
@@ -237,7 +246,11 @@ def parse_args(argv=None):
         prog="python -m experiments.train",
         description="Train a Q-learning agent on physim's active-inference task.")
     ap.add_argument("--task", choices=TARGETS, default="mass")
-    ap.add_argument("--model", choices=MODELS, default="rqn")
+    ap.add_argument("--model", choices=MODELS, default=None, help="default: rqn")
+    ap.add_argument("--reward", choices=curiosity_config.REWARDS, default=None,
+                    help="train a curiosity agent on this intrinsic reward of its own "
+                         "predictor (agents.curiosity) instead of a Q-learner on the "
+                         "observer's reward; not with --model / --preset")
     ap.add_argument("--preset", choices=PRESETS, default=None,
                     help="default: 'belief' for --model belief, else 'paper'")
     ap.add_argument("--episodes", type=int, default=None,
@@ -284,17 +297,17 @@ def parse_args(argv=None):
     return ap, args
 
 
-def parse_sets(ap, items) -> dict:
-    """``--set FIELD=VALUE`` items -> {field: value} of TrainConfig fields, each value of its
-    field's type (a usage error through ``ap`` otherwise; task, model and preset have their
-    own flags)."""
-    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
+def parse_sets(ap, items, cls=TrainConfig) -> dict:
+    """``--set FIELD=VALUE`` items -> {field: value} of ``cls``'s fields (TrainConfig, or a
+    curiosity run's CuriosityConfig), each value of its field's type (a usage error through
+    ``ap`` otherwise; task, model, preset and reward have their own flags)."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
     out = {}
     for item in items:
         name, sep, value = item.partition("=")
-        if not sep or name not in fields or name in ("task", "model", "preset"):
-            ap.error(f"--set {item!r}: expected FIELD=VALUE with FIELD a TrainConfig field")
-        kind = type(getattr(TrainConfig(), name))
+        if not sep or name not in fields or name in ("task", "model", "preset", "reward"):
+            ap.error(f"--set {item!r}: expected FIELD=VALUE with FIELD a {cls.__name__} field")
+        kind = type(getattr(cls(), name))
         if kind is bool and value.lower() not in _BOOLS:
             ap.error(f"--set {item!r}: {value!r} is not a bool (one of {sorted(set(_BOOLS))})")
         try:
@@ -311,7 +324,9 @@ def config_from_args(ap, args) -> tuple[TrainConfig, list[Path]]:
         missing = [d for d in dirs if not (d / "config.json").exists()]
         if missing:
             ap.error(f"--resume: no run in {missing[0]} (config.json missing)")
-        cfg = TrainConfig.from_json((dirs[0] / "config.json").read_text())
+        text = (dirs[0] / "config.json").read_text()
+        cfg = (curiosity_config.CuriosityConfig.from_json(text)
+               if curiosity_config.is_curiosity_run(dirs[0]) else TrainConfig.from_json(text))
         # the checkpoint's PRNG stream is the run's own seed's: another --seed cannot continue it
         if args.seed is not None and args.seed != cfg.seed:
             ap.error(f"--resume: {dirs[0]} was trained with seed {cfg.seed}, not {args.seed} "
@@ -322,6 +337,10 @@ def config_from_args(ap, args) -> tuple[TrainConfig, list[Path]]:
     taken = [d for d in dirs if (d / "config.json").exists() or (d / "metrics.jsonl").exists()]
     if taken:
         ap.error(f"{taken[0]} already holds a run: pass --resume or choose another --out")
+    if args.reward is not None:
+        return _curiosity_config(ap, args, seed), dirs
+    if args.model is None:
+        args.model = "rqn"
     if args.preset is None:
         args.preset = default_preset(args.model)
     overrides = dict(task=args.task, model=args.model, seed=seed,
@@ -339,6 +358,23 @@ def config_from_args(ap, args) -> tuple[TrainConfig, list[Path]]:
     except ValueError as e:
         ap.error(str(e))
     return cfg, dirs
+
+
+def _curiosity_config(ap, args, seed: int):
+    """A new curiosity run's CuriosityConfig from the flags (usage errors through ``ap``)."""
+    if args.model is not None or args.preset is not None:
+        ap.error("--reward trains a curiosity agent: it takes no --model or --preset")
+    over = dict(task=args.task, reward=args.reward, seed=seed)
+    for name, value in (("episodes", args.episodes), ("n_envs", args.n_envs),
+                        ("hypotheses", args.hypotheses), ("n_frames", args.frames),
+                        ("chunk_episodes", args.chunk_episodes)):
+        if value is not None:
+            over[name] = value
+    over.update(parse_sets(ap, args.set, curiosity_config.CuriosityConfig))
+    try:
+        return curiosity_config.CuriosityConfig(**over)
+    except ValueError as e:
+        ap.error(str(e))
 
 
 def main(argv=None):
@@ -366,8 +402,9 @@ def main(argv=None):
     for d in dirs:
         rows = runs.read_jsonl(d / "metrics.jsonl")
         last = rows[-100:]
-        summary.append(dict(run=str(d), episodes=len(rows),
-                            target_bits_last100=float(np.mean([r["target_bits"] for r in last])),
+        bits = [r["target_bits"] for r in last if r.get("target_bits") is not None]
+        summary.append(dict(run=str(d), episodes=len(rows),  # a curiosity run: no bits
+                            target_bits_last100=float(np.mean(bits)) if bits else None,
                             steps_last100=float(np.mean([r["steps"] for r in last]))))
     print(json.dumps(dict(task=cfg.task, model=cfg.model, preset=cfg.preset,
                           wall_s=round(wall, 1), runs=summary, devices=placed)))
