@@ -45,6 +45,7 @@ solved.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -53,6 +54,8 @@ import jax
 import numpy as np
 
 from agents import evaluation
+from agents.curiosity import config as curiosity_config, play as curiosity_play
+from agents.curiosity import training as curiosity_training
 from agents.dqn import training
 from agents.mouse import evaluation as mouse_evaluation, ppo as mouse_ppo, scripted as mouse_scripted
 from agents.planning import planner, search
@@ -91,6 +94,41 @@ def load_carry(run_dir: Path):
     if carry is None:
         raise FileNotFoundError(f"{run_dir}/checkpoint holds no checkpoint")
     return cfg, carry
+
+
+def load_curiosity(run_dir: Path):
+    """(CuriosityConfig, the Q-network's train state, the predictor's parameters) of the
+    curiosity run in ``run_dir`` (its latest checkpoint)."""
+    cfg = curiosity_config.CuriosityConfig.from_json((run_dir / "config.json").read_text())
+    if runs.latest_step(run_dir) is None:
+        raise FileNotFoundError(f"{run_dir}/checkpoint holds no checkpoint")
+    template = curiosity_training.carry_shapes(cfg, curiosity_config.make_env(cfg, "train"))
+    mngr = runs.checkpoint_manager(run_dir)
+    carry = runs.restore_checkpoint(mngr, template)
+    mngr.close()
+    return cfg, carry.q, carry.predictor.params
+
+
+def curiosity_out(run_dir: Path, cfg, task: str, preplay) -> Path:
+    """Where a curiosity run's games go: DIR (its own task), DIR/<task> (the other task: its
+    training does not depend on the task), then /preplay for the preplay policy's."""
+    out = run_dir if task == cfg.task else run_dir / task
+    return out / "preplay" if preplay else out
+
+
+def evaluate_curiosity(cfg, q_ts, pred_params, split: str, seed: int, preplay=None,
+                       player: str = ""):
+    """A curiosity agent on every condition of ``split`` (greedy, or ``preplay`` N proposals):
+    (the eval.jsonl rows, with each action's intrinsic rewards; the games as GameLogs)."""
+    env = curiosity_config.make_env(cfg, split)
+    conditions = np.arange(env.n_conditions)
+    policy = "greedy" if preplay is None else "preplay"
+    games = curiosity_play.play(cfg, env, q_ts, pred_params, jax.random.PRNGKey(seed),
+                                conditions, policy, preplay or 1)
+    name = player or (f"curiosity_{cfg.reward}" + ("+preplay" if preplay else ""))
+    logs = gamelogs.discrete_logs(env, games, conditions, name,
+                                  dict(seed=cfg.seed, eval_seed=seed, split=split))
+    return curiosity_play.game_records(games, conditions), logs
 
 
 def evaluate(cfg: TrainConfig, policy, split: str, seed: int, player: str = ""):
@@ -132,7 +170,13 @@ def main(argv=None):
                                  description="Play a trained (or random) policy on a split.")
     ap.add_argument("--run", type=Path, nargs="+", help="training run directories")
     ap.add_argument("--model", choices=EVAL_MODELS, help="a policy without a run")
-    ap.add_argument("--task", choices=TARGETS, help="with --model")
+    ap.add_argument("--task", choices=TARGETS,
+                    help="with --model; with --run of a curiosity run, the task its games are "
+                         "scored on (default: the run's; another goes to DIR/<task>/)")
+    ap.add_argument("--preplay", type=int, metavar="N",
+                    help="with --run of a curiosity run: play the Q-network's N best actions "
+                         "(645: all) ranked by the predictor's expected learning progress "
+                         "(agents.curiosity.play); games in DIR/preplay/")
     ap.add_argument("--split", choices=SPLITS, default="test")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, help="output directory (default: the run's)")
@@ -179,7 +223,20 @@ def main(argv=None):
             search.SearchConfig(proposals=args.search, hypotheses=args.search_hypotheses)
         except ValueError as e:
             ap.error(f"--search: {e}")
+    if args.preplay is not None:
+        if args.run is None or args.search is not None:
+            ap.error("--preplay plays a curiosity run: give --run DIR, without --search")
+        try:
+            curiosity_play.check_policy("preplay", args.preplay)
+        except ValueError as e:
+            ap.error(f"--preplay: {e}")
     if args.run is not None:
+        curious = [curiosity_config.is_curiosity_run(d) for d in args.run]
+        if (args.task is not None or args.preplay is not None) and not all(curious):
+            ap.error("--task and --preplay with --run work with curiosity runs only")
+        if args.search is not None and any(curious):
+            ap.error("--search plays a Q-network run on the observer's reward; for a "
+                     "curiosity run use --preplay")
         if args.out is not None and len(args.run) > 1:
             ap.error("--out works with a single --run (each run's eval.jsonl goes into it)")
         for d in args.run:
@@ -188,6 +245,14 @@ def main(argv=None):
         jobs = []
         for d in args.run:
             try:
+                if curiosity_config.is_curiosity_run(d):
+                    cfg, q_ts, pred = load_curiosity(d)
+                    task = args.task or cfg.task
+                    out = curiosity_out(d, cfg, task, args.preplay) if args.out is None \
+                        else args.out
+                    cfg = dataclasses.replace(cfg, task=task)
+                    jobs.append((cfg, (q_ts, pred, args.preplay), out, "curiosity"))
+                    continue
                 if mouse_ppo.is_mouse_run(d):
                     if args.search is not None:
                         ap.error(f"--search plays a Q-network run; {d} is a mouse run")
@@ -247,7 +312,11 @@ def main(argv=None):
     for cfg, policy, out, name in jobs:
         play = evaluate_mouse if isinstance(cfg, mouse_ppo.MousePPOConfig) else evaluate
         player = f"{name}_{args.aim}" if name == "scripted_mouse" else name
-        rows, logs = play(cfg, policy, args.split, args.seed, player)
+        if name == "curiosity":
+            q_ts, pred, preplay = policy
+            rows, logs = evaluate_curiosity(cfg, q_ts, pred, args.split, args.seed, preplay)
+        else:
+            rows, logs = play(cfg, policy, args.split, args.seed, player)
         out.mkdir(parents=True, exist_ok=True)
         runs.atomic_write_text(out / "eval.jsonl", runs.jsonl_text(rows))
         gamelogs.write_games(out / gamelogs.GAMES_FILE, logs)
