@@ -5,12 +5,18 @@
         [--n-envs N] [--hypotheses {reference,small:MxF}] [--frames F] [--chunk-episodes C] \\
         [--set FIELD=VALUE ...] [--no-progress] [--checkpoint-every SECONDS] [--devices N] \\
         [--distributed [--coordinator HOST:PORT --num-processes P --process-id I]]
+    python -m experiments.train --reward {prediction_error,learning_progress} --out DIR \\
+        [--episodes N] [--seed S] [--seeds K] [--resume] [--set FIELD=VALUE ...]
 
 The models: the paper's ``mlp``, ``mlp_target`` and ``rqn`` (on the frames) and ``belief`` (on
 frames + belief). The presets: ``paper``, ``fast`` and ``belief``; without ``--preset`` a
 ``belief`` model trains with ``belief``, the others with ``paper``, and without
 ``--episodes`` for the preset's budget (1,000 episodes for ``paper`` and ``fast``, 800 for
 ``belief``). ``--task`` defaults to ``mass``, ``--model`` to ``rqn``, ``--seed`` to 0.
+
+``--reward`` trains a curiosity agent instead (``agents.curiosity``: a Q-network on the
+intrinsic reward of its own predictor, the observer off; ``--set`` takes CuriosityConfig
+fields; its metrics rows add ``intrinsic`` and ``predictor_loss`` and have no bits).
 
 Writes ``DIR/config.json``, ``DIR/metrics.jsonl`` (one line per training episode: episode,
 target_bits, mismatched_bits, steps, loss, epsilon, condition, seed) and ``DIR/checkpoint/``
