@@ -2,7 +2,7 @@
 
     python -m experiments.reproduce [--quick | --full] --out DIR [--jobs J]
         [--episodes N] [--seeds K] [--preset {paper,fast}] [--no-planner]
-        [--belief-episodes N] [--no-belief] [--no-search] [--no-compile-cache] [--humans [DIR]]
+        [--belief-episodes N] [--no-belief] [--no-search] [--no-compile-cache] [--curiosity] [--humans [DIR]]
 
 Trains the paper's three models (MLP, MLP + target network, RQN) and the belief-aware agent
 (model ``belief``, its own preset and budget) on both tasks (``experiments.train``, one
@@ -32,6 +32,9 @@ conditions, times one decision of the belief network against the planner's scori
   ``experiments.human_benchmark`` output; default docs/results/humans, the benchmark of
   record) rather than played again: its table and ``humans/human_benchmark.png``, accuracy
   and bits over the trial, people against each agent, per question;
+* with ``--curiosity``: the curiosity agents (:mod:`experiments.curiosity`: ``runs/<reward>/``,
+  ``curiosity.json``, ``curiosity.md``), trained after the other jobs and compared with this
+  reproduction's random and belief games; the report gets their section;
 * ``figures/fig3a.png`` .. ``fig4c.png`` and ``agents.png`` (the agents side by side;
   :mod:`experiments.figures`), ``stats.json`` (every
   number of the report, :mod:`experiments.findings`), ``report.md`` (each figure and number
@@ -72,6 +75,10 @@ QUICK_BELIEF_EPISODES = 64
 """The belief agent's training episodes in ``--quick`` (a twelfth of its default budget, so
 that the quick reproduction stays under 10 minutes: at 100 episodes with the preset's 8
 updates per step, ``make run`` from a fresh clone took 617 s)."""
+
+
+CURIOSITY_EPISODES = dict(quick=64, full=1000)
+"""Training episodes of the curiosity agents (``--curiosity``) per scale."""
 
 
 SEARCH_PROPOSALS = 8
@@ -379,6 +386,8 @@ def analyse(out: Path, scale: Scale, settings: dict) -> dict:
     strat = strategies.reproduce_stage(out, grain=scale.seeds > 1)
     if strat is not None:
         f["strategies"] = strat
+    if (out / "curiosity.json").exists():  # the curiosity stage (--curiosity)
+        f["curiosity"] = json.loads((out / "curiosity.json").read_text())
     if scale.humans:  # the human benchmark's results, read (experiments.human_benchmark)
         from experiments import human_benchmark
         src = Path(scale.humans)
@@ -458,6 +467,9 @@ def main(argv=None):
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--no-compile-cache", action="store_true",
                     help="do not keep compiled programs in DIR/jax_cache")
+    ap.add_argument("--curiosity", action="store_true",
+                    help="also train and score the curiosity agents (experiments.curiosity, "
+                         "reference space only; quick: 64 episodes, full: 1,000)")
     args = ap.parse_args(argv)
     runs.check_writable(ap, args.out)
     name = "full" if args.full else "quick"
@@ -502,6 +514,14 @@ def main(argv=None):
         os.environ["PHYSIM_COMPILE_CACHE"] = "off"
     jobs = run_jobs(args.out, scale, args.jobs, progress=not args.no_progress,
                     compile_cache=cache)
+    if args.curiosity:  # after the belief and random games it compares with
+        from experiments import curiosity
+        t_c = time.perf_counter()
+        curiosity.main(["--out", str(args.out), "--seeds", str(scale.seeds), "--episodes",
+                        str(CURIOSITY_EPISODES[name]), "--belief", str(args.out / "runs"),
+                        "--jobs", str(args.jobs)] + (["--no-train"] if not scale.train else [])
+                       + (["--no-progress"] if args.no_progress else []))
+        jobs.append(dict(job="curiosity", eval_s=round(time.perf_counter() - t_c, 1)))
     wall = time.perf_counter() - t0
     settings = dict(command="python -m experiments.reproduce " + " ".join(
                         sys.argv[1:] if argv is None else argv),
