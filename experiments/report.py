@@ -321,6 +321,9 @@ def render_report(settings: dict, f: dict, figures: dict[str, str]) -> str:
     out += _section_loss(f, tasks, models)
     out += _section_behaviour(f, tasks, focus)
     out += strategy_section(f.get("strategies"))
+    if f.get("curiosity"):  # reproduce --curiosity
+        from experiments.curiosity import markdown as curiosity_markdown
+        out += curiosity_markdown(f["curiosity"]).splitlines() + [""]
     out += humans_section(f.get("humans"))
     out += _timing_lines(s)
     return "\n".join(out) + "\n"
