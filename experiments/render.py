@@ -8,7 +8,8 @@
     common options: [--split {train,test}] [--seed S] [--fps 15] [--dpi 80] [--every 4]
 
 ``--run`` plays the greedy policy of the trained run in DIR (its latest checkpoint, as
-``experiments.evaluate`` does); ``--model`` plays uniformly random actions or the greedy EIG
+``experiments.evaluate`` does; a curiosity run's with its predictor watching, on the run's
+task); ``--model`` plays uniformly random actions or the greedy EIG
 planner (``agents.planning.planner``, default settings) on the ``paper`` environment of ``--task``.
 One game is played on condition K of the split (default test): the passive window, then up
 to 24 actions until the episode is done.
@@ -689,6 +690,10 @@ def main(argv: Optional[list] = None) -> int:
     if mouse_model or (args.run is not None and args.model is None and is_mouse_run(args.run)):
         game = _mouse_game(ap, args)
         return _write(args, game)
+    from agents.curiosity.config import is_curiosity_run
+
+    if args.run is not None and args.model is None and is_curiosity_run(args.run):
+        return _write(args, _curiosity_game(ap, args))
     cfg = _config(ap, args)
 
     from agents.dqn.config import make_env
@@ -717,6 +722,39 @@ def main(argv: Optional[list] = None) -> int:
     game = play_game(env, policy, args.condition, jax.random.PRNGKey(args.seed), label,
                      args.split)
     return _write(args, game)
+
+
+def _replay_act(actions, key, state):
+    """A policy that plays the recorded ``actions`` int32 [24] in order (one game)."""
+    return actions[state.pipeline_state.n_actions]
+
+
+def _curiosity_game(ap, args) -> Game:
+    """A curiosity run's greedy game: played with its predictor watching
+    (``agents.curiosity.play``, as ``evaluate`` plays it), then replayed action by action
+    for the drawing (the environment is deterministic: the same game)."""
+    import jax
+    import jax.numpy as jnp
+
+    from agents.curiosity import config as cc, play as cp
+    from agents.evaluation import Policy
+    from experiments.evaluate import load_curiosity
+
+    _check_output(ap, args)
+    for name in ("task", "hypotheses", "frames"):
+        if getattr(args, name) is not None:
+            ap.error(f"--{name} goes with --model (a run has its own)")
+    _check_condition(ap, args)
+    try:
+        cfg, q_ts, pred = load_curiosity(args.run)
+    except (FileNotFoundError, ValueError) as e:
+        ap.error(f"--run: {e}")
+    env = cc.make_env(cfg, args.split)
+    key = jax.random.PRNGKey(args.seed)
+    games = cp.play(cfg, env, q_ts, pred, key, np.asarray([args.condition]))
+    policy = Policy(_replay_act, jnp.asarray(games["actions"][0], jnp.int32))
+    return play_game(env, policy, args.condition, key, f"curiosity, {cfg.reward} (greedy)",
+                     args.split)
 
 
 def _write(args, game: Game) -> int:
