@@ -204,7 +204,11 @@ def agent_summary(per_seed: list[list[dict]], random_rows, belief_rows) -> dict:
 
 def summarize(out: Path, seeds: int, belief_games: Path, preplay: int) -> dict:
     """Every number of the comparison (module docstring) from the files in ``out``."""
-    result = dict(seeds=seeds, belief_games=str(belief_games), tasks={}, fidelity={})
+    try:  # the repository's own games by their path in it
+        where = str(Path(belief_games).absolute().relative_to(ROOT))
+    except ValueError:
+        where = str(belief_games)
+    result = dict(seeds=seeds, belief_games=where, tasks={}, fidelity={})
     agents = [(r, False) for r in REWARDS] + ([("learning_progress", True)] if preplay else [])
     for task in TARGETS:
         rnd = [runs.read_jsonl(out / "baselines" / f"{task}_random" / f"seed_{s}" / "eval.jsonl")
