@@ -61,14 +61,18 @@ maximum could move, and a hypothesis 24 nats behind could catch up: pruning woul
 an approximation; use ``prune=False``. Within physim the observed world is always this
 stepper's, and the environment's truth is always one of the hypotheses.
 
-How it runs (:func:`_pruned_flat`): the E observed worlds first, alone, window by window;
-then every (episode, window, alive hypothesis) is one independent world of R frames from
-that window's observed start, taken ``PRUNE_BLOCK_WORLDS`` = 512 at a time (static buffer
-capacity) in a ``lax.while_loop`` that runs only as many physics calls as there are alive
-worlds over all episodes and windows, so a vmapped step (training's E episodes, evaluation's
-games, the planner's truths x candidates) shrinks with the sum of its episodes' alive counts,
-not with the largest. Alive hypotheses get the full computation's log-likelihoods up to float
-rounding (same physics per world; the same sums).
+How it runs (:func:`_pruned_flat`). One ``lax.while_loop`` runs blocks of B worlds of
+R frames each (B: the E observed worlds plus up to ``PRUNE_BLOCK_WORLDS`` = 512 hypotheses'
+worlds, :func:`_one_kernel_block`), through one physics call site, so each program holds the
+physics once. The first W blocks carry the observed worlds' windows one after another; every
+(episode, window, alive hypothesis) is one independent world of R frames from that window's
+observed start, placed in the first block that knows that start, and the loop runs only as
+many blocks as the alive worlds fill (at least W), so a vmapped step (training's E episodes,
+evaluation's games, the planner's truths x candidates) shrinks with the sum of its episodes'
+alive counts, not with the largest. Alive hypotheses get the full computation's
+log-likelihoods up to float rounding (same physics per world; the same sums). When the
+windows do not tile the action (T not a multiple of R) the observed worlds run first, alone,
+and the hypotheses in blocks after them (two copies of the physics).
 
 Public API:
 
@@ -433,6 +437,134 @@ def _observed_windows(cfg: WorldConfig, window: int, world: PuckState, true_mass
     return s, starts, pos, vel
 
 
+def _one_kernel_block(e: int, h: int) -> int:
+    """The block size B of :func:`_pruned_one_kernel` for E episodes of H hypotheses: the E
+    observed worlds and up to ``PRUNE_BLOCK_WORLDS`` hypotheses' worlds, each part rounded
+    up to a multiple of 16 worlds."""
+    r16 = lambda x: 16 * -(-x // 16)  # noqa: E731
+    return r16(e) + min(PRUNE_BLOCK_WORLDS, r16(e * h))
+
+
+def _pruned_one_kernel(cfg: WorldConfig, window: int, world: PuckState, true_masses,
+                       true_forces, obj, path, hyp_masses, hyp_forces, log_prior, active,
+                       features: bool = False):
+    """:func:`_pruned_flat` when the windows tile the action (T = W * R): the observed worlds
+    and the hypotheses' worlds share one physics call site, so the program holds one copy of
+    the physics.
+
+    One ``lax.while_loop`` runs blocks of B worlds (:func:`_one_kernel_block`), each one
+    ``rollout_flat`` of R frames. Block j < W starts with the E
+    observed worlds' window j, from the state window j - 1 left (the input world for j = 0);
+    the rest of its rows, and every row of the blocks after the W-th, are (episode, window,
+    alive hypothesis) worlds of R frames from that window's observed start. A window's
+    hypotheses are placed in window order, none in a block before its own window's (whose
+    observed start is not known until then); a hypothesis in the block of its own window
+    reads that block's observed velocities. The loop runs max(W, the blocks the alive worlds
+    fill) blocks. Every world is independent of the others in its block, so where a world
+    runs does not change what it computes."""
+    e, h = hyp_masses.shape[:2]
+    n_frames = path.shape[1]
+    n_windows = n_frames // window
+    blk = _one_kernel_block(e, h)
+    cap0 = blk - e  # hypothesis rows in each of the first W blocks
+    path_w = path.reshape(e, n_windows, window, 2)
+
+    alive = _alive(log_prior) & active[:, None]  # [E, H]
+    n = e * n_windows * h  # hypothesis worlds, [E, W, H] order
+    n_alive = jnp.sum(alive, dtype=jnp.int32)  # per window (the same in every window)
+    rank = jnp.cumsum(alive.reshape(-1), dtype=jnp.int32) - 1  # [E * H], e-major
+    # first position of each window in the hypotheses' slot order: positions p < W * cap0 lie
+    # in blocks p // cap0 (after their E observed rows), later ones fill whole blocks
+    first = jnp.asarray([w * cap0 for w in range(n_windows)], jnp.int32)
+    starts_at = [jnp.int32(0)]
+    for w in range(1, n_windows):
+        starts_at.append(jnp.maximum(starts_at[-1] + n_alive, first[w]))
+    starts_at = jnp.stack(starts_at)  # [W]
+    pos_in = starts_at[None, :, None] + rank.reshape(e, 1, h)  # [E, W, H]
+    head = n_windows * cap0
+    block_of = jnp.where(pos_in < head, pos_in // max(cap0, 1),
+                         n_windows + (pos_in - head) // blk)
+    lane = jnp.where(pos_in < head, e + pos_in % max(cap0, 1), (pos_in - head) % blk)
+    n_blocks = n_windows + -(-n // blk)  # static capacity (all alive, no gaps needed)
+    rows = jnp.broadcast_to(alive[:, None, :], (e, n_windows, h)).reshape(n)
+    slot = (block_of * blk + lane).reshape(n)
+    order = jnp.full((n_blocks * blk,), n, jnp.int32).at[jnp.where(rows, slot, n_blocks * blk)
+                                                         ].set(jnp.arange(n, dtype=jnp.int32),
+                                                               mode="drop")
+    last = starts_at[-1] + n_alive - 1  # the last alive position (-1 if none)
+    last_block = jnp.where(last < head, last // max(cap0, 1), n_windows + (last - head) // blk)
+    run_blocks = jnp.maximum(n_windows, jnp.where(n_alive > 0, last_block + 1, 0))
+    cfg_blk = dataclasses.replace(cfg, block_size=blk)
+    lanes = jnp.arange(blk, dtype=jnp.int32)
+    obs_lane = lanes < e
+
+    def body(carry):
+        k, starts, obs_vel, obs_pos, final, sq_speed, sq_angle = carry[:7]
+        idx = jax.lax.dynamic_slice(order, (k * blk,), (blk,))
+        is_obs = obs_lane & (k < n_windows)
+        i = jnp.minimum(idx, n - 1)  # padding reads a real row; its results are dropped
+        ei, wi, hi = i // (n_windows * h), (i // h) % n_windows, i % h
+        ei = jnp.where(is_obs, jnp.minimum(lanes, e - 1), ei)
+        wi = jnp.where(is_obs, jnp.minimum(k, n_windows - 1), wi)
+        s0 = jax.tree_util.tree_map(lambda a: a[wi, ei], starts)
+        pick = lambda o, hyp: jnp.where(  # noqa: E731
+            is_obs.reshape((blk,) + (1,) * (o.ndim - 1)), o, hyp)
+        masses = pick(true_masses[ei], hyp_masses[ei, hi])
+        forces = pick(true_forces[ei], hyp_forces[ei, hi])
+        # the block's inputs as plain arrays: without the barrier XLA fuses their gathers
+        # and selects into the physics' own loops
+        s0, masses, forces, o, pw = jax.lax.optimization_barrier(
+            (s0, masses, forces, obj[ei], path_w[ei, wi]))
+        fin, (p, v) = rollout_flat(cfg_blk, s0, masses, forces, o, pw, pos_lanes=e)
+        # the observed worlds' window k: its velocities, and the next window's start
+        def record(bufs):
+            starts, obs_vel, obs_pos, final = bufs
+            nxt = jax.tree_util.tree_map(lambda a: a[:e], fin)
+            kn = jnp.minimum(k + 1, n_windows - 1)
+            starts = jax.tree_util.tree_map(
+                lambda buf, x: buf.at[kn].set(jnp.where(k + 1 < n_windows, x, buf[kn])),
+                starts, nxt)
+            final = jax.tree_util.tree_map(
+                lambda buf, x: jnp.where(k == n_windows - 1, x, buf), final, nxt)
+            return (starts, obs_vel.at[k].set(v[:, :e]), obs_pos.at[k].set(p), final)
+
+        starts, obs_vel, obs_pos, final = jax.lax.cond(
+            k < n_windows, record, lambda b: b, (starts, obs_vel, obs_pos, final))
+        m, phi = speed_direction(v)  # [R, B, 4]
+        m_o, phi_o = speed_direction(jnp.moveaxis(obs_vel[wi, :, ei], 1, 0))
+        d_speed = jnp.square(m - m_o)
+        d_angle = jnp.square(wrap_angle(phi - phi_o))
+        # frames summed one after another, as _window_errors does
+        ss = functools.reduce(jnp.add, [d_speed[r] for r in range(window)])
+        sa = functools.reduce(jnp.add, [d_angle[r] for r in range(window)])
+        out = (k + 1, starts, obs_vel, obs_pos, final, sq_speed.at[idx].set(ss, mode="drop"),
+               sq_angle.at[idx].set(sa, mode="drop"))
+        if features:
+            put = lambda buf, x: buf.at[idx].set(jnp.swapaxes(x, 0, 1), mode="drop")  # noqa: E731
+            out += (put(carry[7], m), put(carry[8], phi))
+        return out
+
+    world = world.with_solver_state()
+    starts0 = jax.tree_util.tree_map(
+        lambda a: jnp.broadcast_to(a[None], (n_windows,) + a.shape), world)
+    zeros = jnp.zeros((n, N_PUCKS), jnp.float32)
+    obs0 = jnp.zeros((n_windows, window, e, N_PUCKS, 2), jnp.float32)
+    init = (jnp.int32(0), starts0, obs0, obs0, world, zeros, zeros)
+    if features:
+        init += (jnp.zeros((n, window, N_PUCKS), jnp.float32),) * 2
+    res = jax.lax.while_loop(lambda c: c[0] < run_blocks, body, init)
+    # [W, R, E, 4, 2] -> [E, T, 4, 2]
+    pos = jnp.moveaxis(res[3], 2, 0).reshape(e, n_frames, N_PUCKS, 2)
+    vel = jnp.moveaxis(res[2], 2, 0).reshape(e, n_frames, N_PUCKS, 2)
+    shape = (e, n_windows, h, N_PUCKS)
+    out = (res[4], observation_features(pos, vel), res[5].reshape(shape),
+           res[6].reshape(shape), alive)
+    if features:
+        fshape = (e, n_windows, h, window, N_PUCKS)
+        out += (res[7].reshape(fshape), res[8].reshape(fshape))
+    return out
+
+
 def _alive(log_prior):
     """bool [..., H]: the hypotheses within PRUNE_MARGIN nats of the largest log posterior."""
     top = jnp.max(log_prior, axis=-1, keepdims=True)
@@ -447,24 +579,27 @@ def _pruned_flat(cfg: WorldConfig, window: int, world: PuckState, true_masses,
 
     Returns (final world [E] with impulses, observation [E, T, 4, 4], sq_speed and sq_angle
     [E, W, H, 4] (zeros where not simulated), alive bool [E, H]; the simulated ones). Alive
-    hypotheses get exactly the sums of the full computation (same physics per world, same
-    features, same order of the sums); :func:`_pruned_log_likelihood` makes them
+    hypotheses get the sums of the full computation up to float rounding (same physics per
+    world, same features, same order of the sums; a block's other worlds can move the last
+    bits); :func:`_pruned_log_likelihood` makes them
     log-likelihoods. The likelihood's settings are not arguments, so every ObserverConfig
     with the same windows shares this program. With ``features`` also (speed, direction)
     float32 [E, W, H, R, 4] x 2: each alive hypothesis' simulated speeds and directions per
     window and frame (zeros for pruned hypotheses and for frames past T); the rest of the
     computation is unchanged.
 
-    Layout: the E observed worlds run first, alone (W windows; the state at each window's
-    start is kept). Then every (episode, window, alive hypothesis) is one world of R frames
-    from that window's observed start: all windows' hypotheses are independent once the
-    observed worlds are known. They are taken in episode, window, hypothesis order,
-    ``PRUNE_BLOCK_WORLDS`` at a time, in a ``lax.while_loop`` that runs only as many blocks as
-    there are alive worlds (over all episodes and windows together), each block one
-    ``rollout_flat`` of a static size; errors are scattered back into [E, W, H, 4] buffers.
+    Layout: when the W windows tile the action, :func:`_pruned_one_kernel` (one physics call
+    site for the observed worlds and the hypotheses). Otherwise the E observed worlds run
+    first, alone (W windows; the state at each window's start is kept), and then every
+    (episode, window, alive hypothesis) is one world of R frames from that window's observed
+    start, ``PRUNE_BLOCK_WORLDS`` at a time, in a ``lax.while_loop`` that runs only as many
+    blocks as there are alive worlds; errors are scattered back into [E, W, H, 4] buffers.
     """
     e, h = hyp_masses.shape[:2]
     n_frames = path.shape[1]
+    if n_frames % window == 0:
+        return _pruned_one_kernel(cfg, window, world, true_masses, true_forces, obj, path,
+                                  hyp_masses, hyp_forces, log_prior, active, features)
     n_windows = -(-n_frames // window)
     final, starts, pos, vel = _observed_windows(cfg, window, world, true_masses, true_forces,
                                                 obj, path)

@@ -198,8 +198,10 @@ def _step(cfg: WorldConfig, s, masses, forces, obj, cursor):
     return _unflatten(batch, from_soa(out))
 
 
-def _rollout_block(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor_path):
-    """One block of worlds, all T frames: (final Soa, (pos, vel) [T, B, 4, 2])."""
+def _rollout_block(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor_path,
+                   pos_lanes=None):
+    """One block of worlds, all T frames: (final Soa, (pos, vel) [T, B, 4, 2]); with
+    ``pos_lanes`` the positions of the first that many worlds only ([T, pos_lanes, 4, 2])."""
     prm = to_params(masses, forces)
     path = jnp.swapaxes(cursor_path, 0, 1)  # [T, B, 2]
     per_frame = obj.ndim == 2  # obj [B, T]: the controlled puck of each frame
@@ -210,16 +212,22 @@ def _rollout_block(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor_p
         # each frame written in the result's own layout [B, 4, 2]: a transpose of the
         # whole [T, ...] trajectory afterwards cost a tenth of the rollout
         inter = lambda u, v: jnp.stack([jnp.stack(u, -1), jnp.stack(v, -1)], -1)  # noqa: E731
-        return x, (inter(x.px, x.py), inter(x.vx, x.vy))
+        pos = inter(x.px, x.py)
+        return x, (pos if pos_lanes is None else pos[:pos_lanes], inter(x.vx, x.vy))
 
     xs = (path, jnp.swapaxes(obj, 0, 1)) if per_frame else path
     x, (pos, vel) = jax.lax.scan(body, to_soa(s), xs)
     return x, (pos, vel)
 
 
-def rollout_flat(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor_path):
+def rollout_flat(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor_path,
+                 pos_lanes=None):
     """Traceable rollout on flat inputs: s [B, 4, 2], masses [B, 4], forces [B, 4, 4], obj [B]
     (or int [B, T]: a controlled puck per frame, as in recorded games), cursor_path [B, T, 2]. Returns (final PuckState [B, ...], trajectory [T, B, 4, 2] x 2).
+
+    ``pos_lanes`` (static int, with B <= ``cfg.block_size``): the position trajectory keeps
+    only the first that many worlds, [T, pos_lanes, 4, 2] (the others' positions per frame are
+    never stored; the velocities and final states of all B are).
 
     The B worlds run in blocks of at most ``cfg.block_size`` (lax.map), as few blocks as
     that allows and all of one size (the last one padded by less than one world per block).
@@ -230,8 +238,10 @@ def rollout_flat(cfg: WorldConfig, s: PuckState, masses, forces, obj, cursor_pat
     blk = min(cfg.block_size, n)
     blk = -(-n // -(-n // blk))  # balanced: 32,800 worlds in 32,768-blocks run as 2 x 16,400
     if blk == n:
-        x, (pos, vel) = _rollout_block(cfg, *args)
+        x, (pos, vel) = _rollout_block(cfg, *args, pos_lanes=pos_lanes)
         return from_soa(x), (pos, vel)
+    if pos_lanes is not None:
+        raise ValueError(f"pos_lanes needs one block: {n} worlds, block_size {cfg.block_size}")
     nb = -(-n // blk)
     pad = nb * blk - n
 
