@@ -5,8 +5,9 @@
 * ``reset(rng)``: pick a start condition (fixed, or uniform over the split, drawn from ``rng``),
   run the passive window of T frames (nothing controlled; it gives the first observation and
   does not update the uniform prior), put the cursor at (0, 0). The passive windows of all
-  conditions are simulated once per environment, on first use, and looked up after that
-  (:func:`passive_table`), so compiled programs that reset carry no physics for it.
+  conditions are simulated once per environment, on first use, by the program ``step`` runs
+  for one episode, and looked up after that (:func:`passive_table`), so compiled programs
+  that reset carry no physics for it.
 * ``step(state, action)``: decode the action (0..644) from the cursor, observe it with the
   Bayesian observer (:func:`physim.observer.observe_action`), reward = the drop in entropy of
   the *target* marginal (bits), metrics: ``target_bits`` (the reward) and ``mismatched_bits``
@@ -56,6 +57,7 @@ split="test", condition=0)``.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import functools
 from typing import Optional
 
@@ -110,46 +112,34 @@ class ResetTable:
     observation: jax.Array
 
 
-_TABLE_ROWS = 64  # conditions are padded to a multiple of this: both splits share one program
+def passive_table(cfg_world: WorldConfig, cfg_obs: O.ObserverConfig, space: O.SpaceArrays,
+                  pos, vel, masses, forces) -> ResetTable:
+    """observe_passive for N conditions: pos, vel [N, 4, 2], masses [N, 4], forces [N, 4, 4]
+    -> ResetTable [N]. Concrete arrays only (it runs eagerly, also when called while a
+    program is being traced).
 
-
-def passive_table(cfg_world: WorldConfig, cfg_obs: O.ObserverConfig, pos, vel, masses,
-                  forces) -> ResetTable:
-    """observe_passive for N conditions at once: pos, vel [N, 4, 2], masses [N, 4], forces
-    [N, 4, 4] -> ResetTable [N]. Concrete arrays only (it runs eagerly, also when called while
-    a program is being traced)."""
-    n = pos.shape[0]
-    rows = -(-n // _TABLE_ROWS) * _TABLE_ROWS
-    pad = lambda a: np.concatenate([a, np.repeat(a[-1:], rows - n, 0)])  # noqa: E731
-    args = tuple(pad(np.asarray(a, np.float32)) for a in (pos, vel, masses, forces))
-    program = _passive_program(cfg_world, cfg_obs, rows)
+    Each condition runs through the very program that ``env.step`` runs for one episode: the
+    observer's pruned program (:func:`physim.observer.simulate_log_likelihood`) with no puck
+    controlled and no hypothesis simulated (``active`` False), so that an eager ``reset`` and
+    ``step`` compile the physics once between them, and a persistent-cache hit serves both."""
+    masses = np.asarray(masses, np.float32)
+    forces = np.asarray(forces, np.float32)
+    worlds, observations = [], []
     with jax.ensure_compile_time_eval():  # inside a trace: run it now, not in the traced program
-        world, observation = program(*args)
-        return ResetTable(world=jax.tree_util.tree_map(lambda a: a[:n], world),
-                          observation=observation[:n])
-
-
-@functools.lru_cache(maxsize=None)
-def _passive_program(cfg_world: WorldConfig, cfg_obs: O.ObserverConfig, rows: int):
-    """The compiled passive-table program for ``rows`` conditions: one per setting and process.
-
-    Compiled ahead of time from abstract shapes, so that every caller gets the same program
-    wherever it first needs it. Called directly, ``_passive_table`` was compiled again for a
-    table first needed inside a trace (training's vmapped reset) and again outside one
-    (evaluation): the same shapes and settings, two entries in JAX's caches, about 22 s of
-    physics compile each on one core. It is lowered under ``jax.ensure_compile_time_eval``, as
-    the tables always were computed (the program that folds constants while tracing; its
-    results differ from the unfolded program's in the last bits)."""
-    shapes = [jax.ShapeDtypeStruct(s, jnp.float32)
-              for s in ((rows, N_PUCKS, 2), (rows, N_PUCKS, 2), (rows, N_PUCKS),
-                        (rows, N_PUCKS, N_PUCKS))]
-    with jax.ensure_compile_time_eval():
-        return _passive_table.lower(cfg_world, cfg_obs, *shapes).compile()
-
-
-@functools.partial(jax.jit, static_argnums=(0, 1))
-def _passive_table(cfg_world, cfg_obs, pos, vel, masses, forces):
-    return O.observe_passive(cfg_world, cfg_obs, PuckState(pos=pos, vel=vel), masses, forces)
+        path = jnp.zeros((cfg_obs.n_frames, 2), jnp.float32)
+        log_prior = O.init_observer(space).log_posterior
+        for c in range(np.shape(pos)[0]):
+            world = PuckState(pos=jnp.asarray(pos[c], jnp.float32),
+                              vel=jnp.asarray(vel[c], jnp.float32))
+            final, observation, _ = O.simulate_log_likelihood(
+                cfg_world, dataclasses.replace(cfg_obs, prune=True), world, masses[c],
+                forces[c], jnp.zeros((), jnp.int32), path, space.masses, space.forces,
+                log_prior, active=jnp.zeros((), bool))
+            worlds.append(final)
+            observations.append(observation)
+        stack = lambda *a: jnp.asarray(np.stack([np.asarray(x) for x in a]))  # noqa: E731
+        return ResetTable(world=jax.tree_util.tree_map(stack, *worlds),
+                          observation=stack(*observations))
 
 
 def _info(ep: EpisodeState, observation) -> dict:
@@ -432,8 +422,8 @@ class PhysimEnv(Env):
         if self._table is None and self._root is not self:
             self._table = self._root._reset_table()  # computed once for the copies too
         if self._table is None:
-            self._table = passive_table(self._cfg_world, self._cfg_obs, self._pos, self._vel,
-                                        self._masses, self._forces)
+            self._table = passive_table(self._cfg_world, self._cfg_obs, self._arrays,
+                                        self._pos, self._vel, self._masses, self._forces)
         return self._table
 
     def _action_index(self, action) -> jax.Array:

@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 from brax.envs.wrappers import training
 
-from physim import env as env_module
 from physim import observer as O
 from physim.conditions import get_split, make_condition_set
 from physim.env import MAX_ACTIONS, EpisodeState, PhysimEnv
@@ -92,12 +91,15 @@ def test_reset_is_the_passive_window_from_a_table():
     k = int(one.info["condition"])
     np.testing.assert_array_equal(one.obs, states.obs[k])
     # another env of the same settings, its table first needed outside any trace, runs the
-    # same compiled program (a table needed inside a trace and one outside used to compile
-    # the physics twice), and gets the same windows bit for bit
-    misses = env_module._passive_program.cache_info().misses
+    # same compiled program, and gets the same windows bit for bit; so does an eager step of
+    # one episode: reset and step share the observer's one physics program
+    programs = O._pruned_any._cache_size()
     other = PhysimEnv("mass", space=SPACE, conditions=CONDS)
-    np.testing.assert_array_equal(other.reset_to(2).obs, states.obs[2])
-    assert env_module._passive_program.cache_info().misses == misses
+    first = other.reset_to(2)
+    np.testing.assert_array_equal(first.obs, states.obs[2])
+    after = other.step(first, 7)
+    assert O._pruned_any._cache_size() == programs
+    assert not np.array_equal(after.obs, first.obs)
 
 
 def test_step_shapes_posterior_and_rewards(env, rollout):
