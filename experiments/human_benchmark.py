@@ -307,7 +307,8 @@ def markdown(table: dict) -> str:
 
 def figure(table: dict, path: str, people_bits: Optional[dict] = None) -> None:
     """Accuracy of the MAP answer (top) and target bits (bottom) over the trial, per question
-    (columns): each agent's mean curve (``table[q]["agents"][a]["curves"]``), the people's
+    (columns): each agent's mean curve (``table[q]["agents"][a]["curves"]``; for a table
+    without curves, its accuracy at 30 s and bits at 5, 10 and 30 s as points), the people's
     accuracy at 30 s (dashed) and chance; ``people_bits`` {question: (time_s, bits)} adds a
     people's bits curve (the recorded Exp 1 trials scored by the observer). Written
     atomically to ``path`` (a PNG)."""
@@ -321,9 +322,14 @@ def figure(table: dict, path: str, people_bits: Optional[dict] = None) -> None:
     colour = {a: f"C{i}" for i, a in enumerate(agents)}  # one colour per agent in every panel
     for col, q in enumerate(QUESTIONS):
         for agent, a in table[q]["agents"].items():
-            c = a["curves"]
-            axes[0, col].plot(c["time_s"], c["accuracy"], label=agent, color=colour[agent])
-            axes[1, col].plot(c["time_s"], c["bits"], label=agent, color=colour[agent])
+            c = a.get("curves")
+            if c:
+                axes[0, col].plot(c["time_s"], c["accuracy"], label=agent, color=colour[agent])
+                axes[1, col].plot(c["time_s"], c["bits"], label=agent, color=colour[agent])
+            else:  # a table written without curves: its own points
+                axes[0, col].plot([30.0], [a["accuracy"]], "o", label=agent, color=colour[agent])
+                axes[1, col].plot([5.0, 10.0, 30.0], [a["bits_5s"], a["bits_10s"], a["bits_30s"]],
+                                  "o-", label=agent, color=colour[agent])
         axes[0, col].axhline(table[q]["people"]["accuracy"], color="k", ls="--",
                              label="people's answers (Exp 2)")
         axes[0, col].axhline(1 / 3, color="grey", ls=":", label="chance")
@@ -373,7 +379,7 @@ def reproduce_stage(out, source=None) -> dict:
     results (``source``/human_benchmark.json, default the benchmark of record in
     docs/results/humans) rather than playing its hours of games, draws
     ``out/humans/human_benchmark.png`` (accuracy and bits over the trial, people against each
-    agent, per question) and returns the table (without its curves) for stats.json."""
+    agent, per question; :func:`figure`) and returns the table (without its curves) for stats.json."""
     from experiments import runs
 
     source = Path(source) if source else RESULTS
@@ -383,10 +389,9 @@ def reproduce_stage(out, source=None) -> dict:
                                 "experiments.human_benchmark --out DIR writes one)")
     bench = json.loads(path.read_text())
     table = bench.get("table", {})
-    if set(table) != set(QUESTIONS) or any("curves" not in a for q in QUESTIONS
-                                           for a in table[q]["agents"].values()):
-        raise ValueError(f"{path}: not a human benchmark table with both questions and each "
-                         "agent's curves (rerun python -m experiments.human_benchmark --resume)")
+    if set(table) != set(QUESTIONS):
+        raise ValueError(f"{path}: not a human benchmark table with both questions "
+                         "(rerun python -m experiments.human_benchmark --resume)")
     folder = Path(out) / "humans"
     folder.mkdir(parents=True, exist_ok=True)
     people = bench.get("people_recorded")
