@@ -65,3 +65,29 @@ def test_people_and_agents_table_is_the_runs():
     assert f"answered {mass:.2f} (mass) and {force:.2f} (force) correctly" in text
     worst = max(a["fisher_p_vs_people"] for q in table.values() for a in q["agents"].values())
     assert worst < 0.001 and "every p < 0.001" in text
+
+
+def test_report_section_reads_the_benchmark_of_record(tmp_path):
+    """reproduce --humans (and --full) reads docs/results/humans: the section's table is the
+    committed benchmark's and its figure is drawn from the committed curves, in seconds."""
+    from experiments.human_benchmark import markdown, reproduce_stage
+    from experiments.report import humans_section
+
+    result = reproduce_stage(tmp_path, RESULTS)
+    assert (tmp_path / "humans" / "human_benchmark.png").stat().st_size > 10_000
+    text = "\n".join(humans_section(result))
+    table = json.loads((RESULTS / "human_benchmark.json").read_text())["table"]
+    for line in markdown(table).splitlines():
+        assert line in text, line
+
+
+def test_scored_games_strategy_tables_are_the_runs():
+    """The classifier's mixes of the recorded Exp 1 trials and of the lab's bots, as
+    score_humans wrote them (strategies.json), are the tables of docs/humans.md."""
+    from experiments.strategies import mix_lines
+
+    for name in ("exp1_strategies.json", "lab_bots_strategies.json"):
+        d = json.loads((RESULTS / name).read_text())
+        for line in mix_lines(d["groups"], d["human"])[2:]:
+            assert line in DOC, (name, line)
+
