@@ -56,6 +56,7 @@ split="test", condition=0)``.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import functools
@@ -125,7 +126,11 @@ def passive_table(cfg_world: WorldConfig, cfg_obs: O.ObserverConfig, space: O.Sp
     masses = np.asarray(masses, np.float32)
     forces = np.asarray(forces, np.float32)
     worlds, observations = [], []
-    with jax.ensure_compile_time_eval():  # inside a trace: run it now, not in the traced program
+    # inside a trace, run it now rather than in the traced program; outside one, not under
+    # ensure_compile_time_eval, whose setting is part of jit's cache key (an eager step would
+    # then trace and compile the program again)
+    tracing = isinstance(jnp.zeros(()), jax.core.Tracer)
+    with jax.ensure_compile_time_eval() if tracing else contextlib.nullcontext():
         path = jnp.zeros((cfg_obs.n_frames, 2), jnp.float32)
         log_prior = O.init_observer(space).log_posterior
         for c in range(np.shape(pos)[0]):

@@ -90,15 +90,26 @@ def test_reset_is_the_passive_window_from_a_table():
     one = fresh.reset(jax.random.PRNGKey(0))
     k = int(one.info["condition"])
     np.testing.assert_array_equal(one.obs, states.obs[k])
-    # another env of the same settings, its table first needed outside any trace, runs the
-    # same compiled program, and gets the same windows bit for bit; so does an eager step of
-    # one episode: reset and step share the observer's one physics program
-    programs = O._pruned_any._cache_size()
+    # another env of the same settings, its table first needed outside any trace, gets the
+    # same windows bit for bit
     other = PhysimEnv("mass", space=SPACE, conditions=CONDS)
-    first = other.reset_to(2)
-    np.testing.assert_array_equal(first.obs, states.obs[2])
-    after = other.step(first, 7)
-    assert O._pruned_any._cache_size() == programs
+    np.testing.assert_array_equal(other.reset_to(2).obs, states.obs[2])
+
+
+def test_reset_and_step_trace_one_physics_program(monkeypatch):
+    """An eager reset builds its table with the very program an eager step of one episode
+    runs: in settings no other test uses, reset and a step trace the observer's pruned
+    physics once between them (so they compile it once, or load it once from the cache)."""
+    traces = []
+    real = O._pruned_one_kernel
+    monkeypatch.setattr(O, "_pruned_one_kernel",
+                        lambda *a, **k: traces.append(1) or real(*a, **k))
+    cfg_obs = O.ObserverConfig(resync_frames=8)  # 5 windows of 8 frames: a program of its own
+    env = PhysimEnv("mass", space=SPACE, conditions=CONDS, cfg_obs=cfg_obs)
+    first = env.reset_to(1)
+    assert len(traces) == 1
+    after = env.step(first, 7)
+    assert len(traces) == 1
     assert not np.array_equal(after.obs, first.obs)
 
 
