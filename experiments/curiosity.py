@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -121,17 +120,6 @@ def random_job(out: Path, task: str, seeds: int) -> dict:
     return dict(job=f"random {task}", eval_s=round(time.perf_counter() - t0, 1))
 
 
-def _median_s(fn, repeats: int) -> float:
-    import jax
-    jax.block_until_ready(fn())  # compile and run once
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
-
-
 def preplay_cost(run_dir: Path, task: str, proposals: int, top_k: int = 4,
                  candidates: int = 16, repeats: int = 10) -> dict:
     """Seconds per decision (medians) on test game 0 after its passive window, one game,
@@ -143,6 +131,7 @@ def preplay_cost(run_dir: Path, task: str, proposals: int, top_k: int = 4,
 
     from agents.curiosity import config as cc, play as cp
     from agents.planning import planner
+    from experiments.decision_cost import median_seconds
     from experiments.evaluate import load_curiosity
     from physim import observer as O
 
@@ -155,13 +144,13 @@ def preplay_cost(run_dir: Path, task: str, proposals: int, top_k: int = 4,
                planner_candidates=candidates, repeats=repeats)
     for policy in ("greedy", "preplay"):
         act = jax.jit(cp._act_fn(cfg, policy, proposals, q_ts.apply_fn))
-        out[f"{policy}_s"] = _median_s(lambda: act((q_ts.params, pred), key, gs), repeats)
+        out[f"{policy}_s"] = median_seconds(lambda: act((q_ts.params, pred), key, gs), repeats)
     pcfg = planner.PlannerConfig(top_k=top_k, n_candidates=candidates)
     ep = env.reset_to(0).pipeline_state
     space = O.space_arrays(env.space)
     score = jax.jit(lambda k: planner.plan(pcfg, env.cfg_world, env.cfg_obs, space, env.target,
                                            ep.belief, ep.world, ep.cursor, k)["action"])
-    out["planner_s"] = _median_s(lambda: score(key), max(3, repeats // 2))
+    out["planner_s"] = median_seconds(lambda: score(key), max(3, repeats // 2))
     out["planner_over_preplay"] = out["planner_s"] / out["preplay_s"]
     return out
 

@@ -36,7 +36,9 @@ from physim import observer as O
 from physim.observer import TARGETS
 
 
-def _median_s(fn, repeats: int) -> float:
+def median_seconds(fn, repeats: int) -> float:
+    """The median wall time of ``repeats`` calls of ``fn`` (blocked until ready), after one
+    call that compiles and runs it."""
     jax.block_until_ready(fn())  # compile and run once
     times = []
     for _ in range(repeats):
@@ -54,21 +56,21 @@ def measure(cfg: TrainConfig, policy, top_k: int, n_candidates: int, repeats: in
     state = jax.tree_util.tree_map(lambda a: a[None], env.reset_to(0))  # one game, [1, ...]
     key = jax.random.PRNGKey(0)
     act = jax.jit(policy.act)
-    policy_s = _median_s(lambda: act(policy.params, key, state), repeats)
+    policy_s = median_seconds(lambda: act(policy.params, key, state), repeats)
     pcfg = planner.PlannerConfig(top_k=top_k, n_candidates=n_candidates)
     space = O.space_arrays(env.space)
     ep = env.reset_to(0).pipeline_state
     score = jax.jit(lambda k: planner.plan(pcfg, env.cfg_world, env.cfg_obs, space,
                                            env.target, ep.belief, ep.world, ep.cursor,
                                            k)["action"])
-    planner_s = _median_s(lambda: score(key), planner_repeats)
+    planner_s = median_seconds(lambda: score(key), planner_repeats)
     out = dict(task=cfg.task, model=cfg.model, policy_s=policy_s, planner_s=planner_s,
                planner_top_k=top_k, planner_candidates=n_candidates,
                ratio=planner_s / policy_s, repeats=repeats, planner_repeats=planner_repeats,
                devices=jax.device_count(), platform=jax.default_backend())
     if search_policy is not None:
         sact = jax.jit(search_policy.act)
-        out["search_s"] = _median_s(lambda: sact(search_policy.params, key, state), repeats)
+        out["search_s"] = median_seconds(lambda: sact(search_policy.params, key, state), repeats)
         out["search_ratio"] = planner_s / out["search_s"]
     return out
 
