@@ -56,7 +56,6 @@ split="test", condition=0)``.
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import dataclasses
 import functools
@@ -117,7 +116,7 @@ def passive_table(cfg_world: WorldConfig, cfg_obs: O.ObserverConfig, space: O.Sp
                   pos, vel, masses, forces) -> ResetTable:
     """observe_passive for N conditions: pos, vel [N, 4, 2], masses [N, 4], forces [N, 4, 4]
     -> ResetTable [N]. Concrete arrays only (it runs eagerly, also when called while a
-    program is being traced).
+    program is being traced, with the same result bit for bit).
 
     Each condition runs through the very program that ``env.step`` runs for one episode: the
     observer's pruned program (:func:`physim.observer.simulate_log_likelihood`) with no puck
@@ -126,11 +125,10 @@ def passive_table(cfg_world: WorldConfig, cfg_obs: O.ObserverConfig, space: O.Sp
     masses = np.asarray(masses, np.float32)
     forces = np.asarray(forces, np.float32)
     worlds, observations = [], []
-    # inside a trace, run it now rather than in the traced program; outside one, not under
-    # ensure_compile_time_eval, whose setting is part of jit's cache key (an eager step would
-    # then trace and compile the program again)
-    tracing = isinstance(jnp.zeros(()), jax.core.Tracer)
-    with jax.ensure_compile_time_eval() if tracing else contextlib.nullcontext():
+    # evaluated now, also inside a trace; not under ensure_compile_time_eval, whose constant
+    # folding is part of jit's cache key and moves the physics' rounding (the table would then
+    # depend on where it was first needed, and an eager step would compile the program again)
+    with jax.core.eval_context():
         path = jnp.zeros((cfg_obs.n_frames, 2), jnp.float32)
         log_prior = O.init_observer(space).log_posterior
         for c in range(np.shape(pos)[0]):

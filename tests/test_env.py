@@ -96,6 +96,22 @@ def test_reset_is_the_passive_window_from_a_table():
     np.testing.assert_array_equal(other.reset_to(2).obs, states.obs[2])
 
 
+def test_reference_reset_table_does_not_depend_on_where_it_is_built():
+    """On the reference space, whose passive windows hold collisions (where float rounding
+    grows), a table first needed inside jit and one built outside any trace are the same bit
+    for bit, and both are observe_passive up to float32 rounding."""
+    traced_env, eager_env = PhysimEnv("mass", split="test"), PhysimEnv("mass", split="test")
+    traced = jax.jit(lambda: traced_env.reset_to(0).info["observation"])()
+    eager = eager_env.reset_to(0)
+    np.testing.assert_array_equal(traced, eager.info["observation"])
+    c = eager_env.conditions
+    ws, obs = O.observe_passive(eager_env.cfg_world, eager_env.cfg_obs,
+                                PuckState(pos=c.pos[0], vel=c.vel[0]),
+                                eager.info["true_masses"], eager.info["true_forces"])
+    np.testing.assert_allclose(eager.info["observation"], obs, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(eager.info["world"].pos, ws.pos, rtol=0, atol=1e-5)
+
+
 def test_reset_and_step_trace_one_physics_program(monkeypatch):
     """An eager reset builds its table with the very program an eager step of one episode
     runs: in settings no other test uses, reset and a step trace the observer's pruned
