@@ -217,8 +217,9 @@ def test_human_benchmark_tables_from_game_arrays():
 
 def test_human_benchmark_report_section_reads_a_benchmark(tmp_path):
     """reproduce --humans: the section is drawn from a benchmark's human_benchmark.json (its
-    table and curves), with the people's recorded bits where it holds them; a folder without
-    one, or a table without curves, is refused."""
+    table and curves, or a table's own points where it has no curves), with the people's
+    recorded bits where it holds them; a folder without one, or a table without both
+    questions, is refused."""
     import json as _json
 
     import pandas as pd
@@ -269,9 +270,16 @@ def test_human_benchmark_report_section_reads_a_benchmark(tmp_path):
     assert humans_section(None) == []
     with pytest.raises(FileNotFoundError, match="no human_benchmark.json"):
         hb.reproduce_stage(tmp_path / "out", tmp_path / "nowhere")
+    # a table written without curves is drawn from its own points; one question alone is refused
     del table["force"]["agents"]["random"]["curves"]
     (src / "human_benchmark.json").write_text(_json.dumps(dict(games=n, table=table)))
-    with pytest.raises(ValueError, match="curves"):
+    (tmp_path / "out" / "humans" / "human_benchmark.png").unlink()
+    points = hb.reproduce_stage(tmp_path / "out", src)
+    assert (tmp_path / "out" / "humans" / "human_benchmark.png").stat().st_size > 10_000
+    assert points["table"]["force"] == result["table"]["force"]
+    one = dict(games=n, table={"mass": table["mass"]})
+    (src / "human_benchmark.json").write_text(_json.dumps(one))
+    with pytest.raises(ValueError, match="both questions"):
         hb.reproduce_stage(tmp_path / "out", src)
 
 
