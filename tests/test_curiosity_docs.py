@@ -4,6 +4,7 @@
 import json
 from pathlib import Path
 
+from agents.curiosity.config import CuriosityConfig
 from experiments import curiosity as C
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,3 +42,24 @@ def test_doc_tables_are_the_runs():
             f"{gap['force'][1]:.1f} actions") in text
     assert all(ref["tasks"][t][r]["vs_belief"]["p"] < 0.05 for t in ("mass", "force")
                for r in ("prediction_error", "learning_progress"))
+
+
+def test_predictor_variants_table_is_the_measurement():
+    """docs/curiosity.md's table of predictor variants, and what it says of them, are
+    experiments.curiosity_predictor's measurement (predictor_variants.json)."""
+    d = json.loads((RESULTS / "predictor_variants.json").read_text())["variants"]
+    for name, v in d.items():
+        line = (f"| {name} | {v['test_loss']:.2f} | {v['test_loss_latent_at_0']:.2f} | "
+                f"{v['coasting_loss']:.2f} | {100 * v['null_progress_share']:.1f}% | "
+                f"{v['parameters']:,} |")
+        assert line in DOC, line
+    best = min(d, key=lambda n: d[n]["test_loss"])
+    default = CuriosityConfig()
+    assert best == "gated, noise 4" and d[best]["settings"]["noise_var"] == default.noise_var
+    assert default.gate and default.hidden == 32
+    ungated = [100 * v["null_progress_share"] for n, v in d.items() if n.startswith("ungated")]
+    gated = [v["test_loss_latent_at_0"] - v["test_loss"] for n, v in d.items()
+             if n.startswith("gated")]
+    text = DOC.replace("\n", " ")
+    assert f"{min(ungated):.0f}-{max(ungated):.0f}% of a real one's progress" in text
+    assert f"by {min(gated):.2f} to +{max(gated):.2f}" in text
