@@ -52,6 +52,7 @@ from agents.evaluation import random_policy
 from agents.mouse.evaluation import random_mouse_policy
 from agents.mouse.scripted import scripted_mouse_policy
 from agents.planning.planner import eig_policy
+from experiments import runs
 from physim import bramley
 from physim import observer as O
 from physim.gamelog import save_logs
@@ -380,8 +381,6 @@ def reproduce_stage(out, source=None) -> dict:
     docs/results/humans) rather than playing its hours of games, draws
     ``out/humans/human_benchmark.png`` (accuracy and bits over the trial, people against each
     agent, per question; :func:`figure`) and returns the table (without its curves) for stats.json."""
-    from experiments import runs
-
     source = Path(source) if source else RESULTS
     path = source / "human_benchmark.json"
     if not path.exists():
@@ -428,16 +427,7 @@ def read_rows(path) -> list:
 
 def _write_rows(path, rows) -> None:
     """``path`` (a games.jsonl) holding ``rows``, written atomically."""
-    with open(path + ".tmp", "w") as f:
-        for r in rows:
-            f.write(json.dumps(r) + "\n")
-    os.replace(path + ".tmp", path)
-
-
-def _write_json(path, obj):
-    with open(path + ".tmp", "w") as f:
-        json.dump(obj, f, indent=1)
-    os.replace(path + ".tmp", path)
+    runs.atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in rows))
 
 
 def main(argv=None):
@@ -466,7 +456,7 @@ def main(argv=None):
         ap.error("--seeds must be >= 1")
     if args.people_windows and not os.path.exists(args.people_windows):
         ap.error(f"--people-windows: no such file {args.people_windows}")
-    runs = [load_run(d) for d in args.run]
+    trained = [load_run(d) for d in args.run]
     os.makedirs(args.out, exist_ok=True)
     trials = bramley.conditions("test")
     jsonl = os.path.join(args.out, "games.jsonl")
@@ -478,7 +468,7 @@ def main(argv=None):
             for seed in (range(args.seeds) if agent in ("random", "mouse_random") else (0,))]
     # a trained run plays the question it learned
     jobs += [(agent, task, seed, (kind, obs, policy))
-             for agent, kind, obs, policy, seed, task in runs]
+             for agent, kind, obs, policy, seed, task in trained]
     # a group is done when its rows and its frame logs are both there; one of this call's
     # groups that lacks its logs is played again and its rows replaced once it is
     group = lambda r: (r["agent"], r["question"], r["seed"])  # noqa: E731
@@ -517,15 +507,12 @@ def main(argv=None):
     people = people_curves(args.people_windows) if args.people_windows else None
     if people is None and args.resume and os.path.exists(bench_json):
         people = json.loads(open(bench_json).read()).get("people_recorded")
-    _write_json(bench_json, dict(games=args.games, seeds=args.seeds,
-                                 planner_top_k=args.planner_top_k,
-                                 planner_candidates=args.planner_candidates, table=table,
-                                 **({"people_recorded": people} if people else {})))
+    bench = dict(games=args.games, seeds=args.seeds, planner_top_k=args.planner_top_k,
+                 planner_candidates=args.planner_candidates, table=table,
+                 **({"people_recorded": people} if people else {}))
+    runs.atomic_write_text(bench_json, json.dumps(bench, indent=1))
     text = markdown(table)
-    with open(os.path.join(args.out, "human_benchmark.md.tmp"), "w") as f:
-        f.write(text)
-    os.replace(os.path.join(args.out, "human_benchmark.md.tmp"),
-               os.path.join(args.out, "human_benchmark.md"))
+    runs.atomic_write_text(os.path.join(args.out, "human_benchmark.md"), text)
     figure(table, os.path.join(args.out, "human_benchmark.png"),
            {q: (c["time_s"], c["bits"]) for q, c in people.items()} if people else None)
     print(text)
