@@ -19,6 +19,7 @@ from experiments.lab.app import create_app
 from experiments.lab.engines import ENGINES, node_rollout, scene_dicts
 from experiments.lab.study import parse_study
 from physim import bramley
+from physim.physics.state import PAIRS
 from physim.scenes import Scenes
 
 STUDY = dict(name="bots", world="paper", question="each", conditions={"split": "test"},
@@ -80,8 +81,45 @@ def test_bots_play_a_study_and_their_frames_replay_in_physim(tmp_path):
     assert all(g.n_frames == 171 for g in logs)
     assert any(g.held.max() > 0 for g in logs)  # the scripted bot grabs pucks
     assert all(not g.held[:20].any() for g in logs)  # not during the passive window
-    # row t holds the state before step t and what step t applied: physim's steps from each
-    # window's recorded start, with the recorded held puck and cursor of every frame (a grab
-    # or a release may fall inside a window), give the next rows
-    err = np.concatenate([replay_fidelity.window_errors(g, 10, box2d=False)[1] for g in logs])
-    assert len(err) == 6 * 17 and err.max() < 1e-3
+    # row t holds the state before step t and what step t applied: physim carried through the
+    # trial from its first row, window by window as the bot steps it (warm-start impulses
+    # kept), with the recorded held puck and cursor of every window, gives every row exactly
+    for g in logs:
+        assert np.array_equal(carried_rows(g), g.pos[1:])
+    # replay_fidelity starts each window fresh from its recorded row: exact where no puck is in
+    # contact at the start (a contact's warm-start impulse is not in the record)
+    err, contact = [], []
+    for g in logs:
+        starts, _ = replay_fidelity.windows(g, lab_bot.WINDOW)
+        err.append(replay_fidelity.window_errors(g, lab_bot.WINDOW, box2d=False)[1])
+        contact.append([in_contact(g, s) for s in starts])
+    err, contact = np.concatenate(err), np.concatenate(contact)
+    assert len(err) == 6 * 17 and np.mean(~contact) > 0.3
+    assert err[~contact].max() < 1e-3
+
+
+def carried_rows(g) -> np.ndarray:
+    """physim's positions after every step of a bot's trial [T - 1, 4, 2], carried from its
+    first row in the bot's windows (lab_bot.WINDOW steps with one held puck each)."""
+    cfg = replay_fidelity.world_of(g)
+    s = physim.PuckState(pos=g.pos[0].astype(np.float32),
+                         vel=g.vel[0].astype(np.float32)).with_solver_state()
+    cursor = g.cursor.astype(np.float32)
+    out = []
+    for a in range(0, g.n_frames - 1, lab_bot.WINDOW):
+        s, p, _ = lab_bot._window(cfg, s, np.asarray(g.masses, np.float32),
+                                  np.asarray(g.forces, np.float32), np.int32(g.held[a]),
+                                  cursor[a:a + lab_bot.WINDOW])
+        out.append(np.asarray(p, np.float64))
+    return np.concatenate(out)
+
+
+def in_contact(g, s: int) -> bool:
+    """Whether, in row s, two pucks or a puck and a wall are within replay_fidelity.TOUCH of
+    touching."""
+    cfg = replay_fidelity.world_of(g)
+    pos = g.pos[s]
+    x0, x1, y0, y1 = cfg.interior
+    pair = min(np.linalg.norm(pos[i] - pos[j]) for i, j in PAIRS) - 2 * cfg.radius
+    wall = np.min([pos[:, 0] - x0, x1 - pos[:, 0], pos[:, 1] - y0, y1 - pos[:, 1]]) - cfg.radius
+    return bool(min(pair, wall) < replay_fidelity.TOUCH)
