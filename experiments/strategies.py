@@ -54,7 +54,6 @@ REPO = Path(__file__).resolve().parents[1]
 HUMAN_TABLE = REPO / "docs" / "strategies" / "human_exp2.json"
 """The coders' counts per goal and code, derived from Bramley et al.'s exp2_strategy_codes.csv
 (shipped, so that the report needs no outside file)."""
-HUMAN_CSV = REPO.parent / "shared" / "human" / "exp2_strategy_codes.csv"
 GOALS = {"mass": "mass", "relationship": "force"}
 TASKS = ("mass", "force", "both")
 MASS_STRATEGIES = ("launching", "knocking", "throwing", "shaking")

@@ -137,3 +137,25 @@ def test_checker_catches_a_forbidden_import(tmp_path, layer_file, line, allowed)
     (tmp_path / layer_file).write_text(line + "\n")
     found = violations(tmp_path)
     assert (not found) == allowed, found
+
+
+def test_nothing_points_outside_the_repository():
+    """The repository stands alone: no tracked text file reads a path beside or above it (the
+    specification's folder, a sibling checkout)."""
+    import re
+    import subprocess
+    files = subprocess.run(["git", "ls-files"], cwd=REPO_ROOT, capture_output=True, text=True,
+                           check=True).stdout.split()
+    outside = re.compile(r"\.\./shared|parents?\[\d\]\s*/\s*['\"]shared['\"]|"
+                         r"\.parent\s*/\s*['\"]shared['\"]")
+    found = []
+    for name in files:
+        path = REPO_ROOT / name
+        if path.suffix not in (".py", ".md", ".js", ".html", ".toml", ".cfg", ".sh", ".json",
+                               ".yml", ".yaml", ".txt") and name not in ("Makefile", ".ci/run"):
+            continue
+        if name == "tests/test_layout.py":
+            continue
+        text = path.read_text(errors="replace")
+        found += [f"{name}: {m.group(0)}" for m in outside.finditer(text)]
+    assert not found, "paths outside the repository:\n" + "\n".join(found)
