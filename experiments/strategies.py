@@ -419,6 +419,21 @@ def people_table(result: dict) -> list[str]:
     return lines
 
 
+def goal_table(result: dict) -> list[str]:
+    """An :func:`analyse` result's mass goal against force goal, per policy played on both: the
+    mean per game of the share of periods in the paper's mass strategies and in encroaching,
+    with the permutation p and the verdict on each claim, as a markdown table."""
+    c = result["claims"]
+    lines = ["| policy | mass strategies: mass | force | p | verdict | encroaching: mass | force "
+             "| p | verdict |", "|---|---|---|---|---|---|---|---|---|"]
+    for pl in c["mass_strategies_more_on_mass"]:
+        a, b = c["mass_strategies_more_on_mass"][pl], c["encroach_more_on_force"][pl]
+        lines.append(f"| {pl} | {a['mass']:.3f} | {a['force']:.3f} | {a['p']:.3g} | "
+                     f"{a['verdict']} | {b['mass']:.3f} | {b['force']:.3f} | {b['p']:.3g} | "
+                     f"{b['verdict']} |")
+    return lines
+
+
 # --- report ---------------------------------------------------------------------------------
 
 
@@ -506,13 +521,8 @@ def markdown(result: dict, command: str = "", level: int = 1) -> str:
     L += [f"{H}# Mass goal against force goal (permutation test over games)", "",
           "Per game: the share of its periods whose primary label is launching, knocking, "
           "throwing or shaking (the paper's mass strategies), and encroaching.", "",
-          "| policy | mass strategies: mass | force | p | verdict | encroaching: mass | force "
-          "| p | verdict |", "|---|---|---|---|---|---|---|---|---|"]
+          *goal_table(result)]
     c = result["claims"]
-    for pl in c["mass_strategies_more_on_mass"]:
-        a, b = c["mass_strategies_more_on_mass"][pl], c["encroach_more_on_force"][pl]
-        L.append(f"| {pl} | {a['mass']:.3f} | {a['force']:.3f} | {a['p']:.3g} | {a['verdict']} | "
-                 f"{b['mass']:.3f} | {b['force']:.3f} | {b['p']:.3g} | {b['verdict']} |")
     L += ["", "Each predicate's events as a share of the game's periods, mass against force "
           "(mean over games; permutation p):", "",
           "| policy | " + " | ".join(S.PREDICATES[1:6]) + " |", "|---|" + "---|" * 5]
