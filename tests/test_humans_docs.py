@@ -63,8 +63,25 @@ def test_people_and_agents_table_is_the_runs():
     text = DOC.replace("\n", " ")
     mass, force = table["mass"]["people"]["accuracy"], table["force"]["people"]["accuracy"]
     assert f"answered {mass:.2f} (mass) and {force:.2f} (force) correctly" in text
-    worst = max(a["fisher_p_vs_people"] for q in table.values() for a in q["agents"].values())
-    assert worst < 0.001 and "every p < 0.001" in text
+    ps = sorted((a["fisher_p_vs_people"], q, name) for q, e in table.items()
+                for name, a in e["agents"].items())
+    assert ps[-1][1:] == ("force", "scripted") and ps[-2][0] < 0.001
+    assert (f"Fisher p = {ps[-1][0]:.2g} at most, for the scripted mouse controller on force; "
+            "below 0.001 for every other agent") in text
+    assert all(a["accuracy"] == 1.0 for a in table["mass"]["agents"].values())
+    force = [a["accuracy"] for a in table["force"]["agents"].values()]
+    assert f"force question in {min(force):.2f}-{max(force):.2f} of trials" in text
+    t99 = [next(t for t, x in zip(a["curves"]["time_s"], a["curves"]["accuracy"]) if x >= 0.99)
+           for a in table["mass"]["agents"].values()]
+    assert f"in 99% of them by {min(t99):.0f}-{max(t99):.0f} s" in text
+    belief, rand = table["force"]["agents"]["belief"], table["force"]["agents"]["random"]
+    for q, k in (("mass", "bits_5s"), ("mass", "bits_10s"), ("force", "bits_5s"),
+                 ("force", "bits_10s"), ("force", "bits_30s")):
+        assert all(table[q]["agents"]["belief"][k] >= a[k] for a in table[q]["agents"].values())
+    assert (f"the whole {table['mass']['agents']['belief']['bits_5s']:.2f} bits of the mass "
+            f"question by 5 s, and on the force question {belief['bits_10s']:.2f} bits by 10 s "
+            f"and {belief['bits_30s']:.2f} by 30 s, against random actions' "
+            f"{rand['bits_10s']:.2f} and {rand['bits_30s']:.2f}") in text
 
 
 def test_report_section_reads_the_benchmark_of_record(tmp_path):
@@ -91,3 +108,38 @@ def test_scored_games_strategy_tables_are_the_runs():
         for line in mix_lines(d["groups"], d["human"])[2:]:
             assert line in DOC, (name, line)
 
+
+
+def test_benchmark_strategy_tables_are_the_runs():
+    """The classifier's mixes of the human benchmark's games (experiments.strategies over its
+    frame logs, benchmark_strategies.json): the tables and the closest policy per goal that
+    docs/humans.md quotes."""
+    from experiments.strategies import goal_table, people_table
+
+    d = json.loads((RESULTS / "benchmark_strategies.json").read_text())
+    for line in people_table(d)[2:] + goal_table(d)[2:]:
+        assert line in DOC, line
+    text = DOC.replace("\n", " ")
+    for goal in ("mass", "force"):
+        c = d["claims"]["closest_to_people"][goal]
+        assert f"{goal} goal: **{c['policy']}** (TV {c['tv']:.2f})" in text, goal
+    c = d["claims"]
+    # the goal-blind players play the same games on both questions
+    blind = ("random", "mouse_random", "scripted")
+    assert all(c[k][pl]["p"] == 1.0 for pl in blind
+               for k in ("mass_strategies_more_on_mass", "encroach_more_on_force"))
+    enc = max(e["force"]["shares"]["encroaching"] for e in d["policies"].values())
+    assert (f"people encroach in {100 * d['human']['force']['shares']['encroaching']:.0f}% of "
+            f"their periods there, the agents in at most {100 * enc:.0f}%") in text
+    ms, en = c["mass_strategies_more_on_mass"]["belief"], c["encroach_more_on_force"]["belief"]
+    ev = d["policies"]["belief"]["mass_vs_force"]["event_share"]
+    assert ms["force"] > ms["mass"] and ms["verdict"] == en["verdict"] == "does not hold"
+    assert ev["knocking"]["force"] > ev["knocking"]["mass"]
+    assert ev["shaking"]["force"] > ev["shaking"]["mass"]
+    assert (f"(p = {ms['p']:.2g} for the mass strategies, the smallest that 10,000 permutations "
+            f"give)") in text and ms["p"] == round(1 / 10001, 4)
+    assert (f"({ms['force']:.2f} of its periods against {ms['mass']:.2f}), knocking and shaking "
+            f"most of all (periods in which each holds: knocking {ev['knocking']['mass']:.2f} on "
+            f"mass against {ev['knocking']['force']:.2f} on force, shaking "
+            f"{ev['shaking']['mass']:.2f} against {ev['shaking']['force']:.2f})") in text
+    assert f"(p = {en['p']:.2g}). Neither of the paper's two claims holds" in text
