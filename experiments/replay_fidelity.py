@@ -30,11 +30,13 @@ import argparse
 import functools
 import json
 import os
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.runs import atomic_write_text
 from physim import bramley
 from physim.gamelog import GameLog, load_logs
 from physim.physics.config import WorldConfig
@@ -61,7 +63,6 @@ def windows(log: GameLog, r: int):
     cfg = world_of(log)
     starts = np.arange((log.n_frames - 1) // r) * r
     groups = []
-    x0, x1, y0, y1 = cfg.interior
     for s in starts:
         if np.any(log.held[s:s + r] > 0):
             groups.append("held")
@@ -71,15 +72,20 @@ def windows(log: GameLog, r: int):
         if np.any(np.linalg.norm(np.diff(vel, axis=0), axis=-1) > KICK):
             groups.append("collision")
             continue
-        near = False
-        for i, j in PAIRS:
-            d = np.linalg.norm(pos[:, i] - pos[:, j], axis=-1) - 2 * cfg.radius
-            near |= bool(np.any(d < TOUCH))
-        gap = np.minimum.reduce([pos[..., 0] - x0, x1 - pos[..., 0], pos[..., 1] - y0,
-                                 y1 - pos[..., 1]]) - cfg.radius
-        near |= bool(np.any(gap < TOUCH))
-        groups.append("touch" if near else "free")
+        groups.append("touch" if np.any(min_gap(cfg, pos) < TOUCH) else "free")
     return starts, np.array(groups)
+
+
+def min_gap(cfg: WorldConfig, pos) -> np.ndarray:
+    """The smallest gap (m) between two pucks or between a puck and a wall, per frame of
+    positions pos [..., 4, 2] -> [...]."""
+    pos = np.asarray(pos)
+    x0, x1, y0, y1 = cfg.interior
+    pair = np.minimum.reduce([np.linalg.norm(pos[..., i, :] - pos[..., j, :], axis=-1)
+                              for i, j in PAIRS]) - 2 * cfg.radius
+    wall = np.minimum.reduce([pos[..., 0] - x0, x1 - pos[..., 0], pos[..., 1] - y0,
+                              y1 - pos[..., 1]]).min(-1) - cfg.radius
+    return np.minimum(pair, wall)
 
 
 @functools.partial(jax.jit, static_argnums=0)
@@ -188,10 +194,8 @@ def main(argv=None):
             print(json.dumps(dict(engine=engine, group=g, **s)))
     if args.out:
         os.makedirs(args.out, exist_ok=True)
-        path = os.path.join(args.out, "replay_fidelity.json")
-        with open(path + ".tmp", "w") as f:
-            json.dump(dict(window=args.window, games=len(logs), result=result), f, indent=1)
-        os.replace(path + ".tmp", path)
+        atomic_write_text(Path(args.out) / "replay_fidelity.json", json.dumps(
+            dict(window=args.window, games=len(logs), result=result), indent=1))
 
 
 if __name__ == "__main__":

@@ -19,7 +19,6 @@ from experiments.lab.app import create_app
 from experiments.lab.engines import ENGINES, node_rollout, scene_dicts
 from experiments.lab.study import parse_study
 from physim import bramley
-from physim.physics.state import PAIRS
 from physim.scenes import Scenes
 
 STUDY = dict(name="bots", world="paper", question="each", conditions={"split": "test"},
@@ -117,9 +116,5 @@ def carried_rows(g) -> np.ndarray:
 def in_contact(g, s: int) -> bool:
     """Whether, in row s, two pucks or a puck and a wall are within replay_fidelity.TOUCH of
     touching."""
-    cfg = replay_fidelity.world_of(g)
-    pos = g.pos[s]
-    x0, x1, y0, y1 = cfg.interior
-    pair = min(np.linalg.norm(pos[i] - pos[j]) for i, j in PAIRS) - 2 * cfg.radius
-    wall = np.min([pos[:, 0] - x0, x1 - pos[:, 0], pos[:, 1] - y0, y1 - pos[:, 1]]) - cfg.radius
-    return bool(min(pair, wall) < replay_fidelity.TOUCH)
+    gap = replay_fidelity.min_gap(replay_fidelity.world_of(g), g.pos[s])
+    return bool(gap < replay_fidelity.TOUCH)
