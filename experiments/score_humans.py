@@ -192,13 +192,11 @@ def score_games(logs, cfg_obs: O.ObserverConfig = O.ObserverConfig(), game_ids=N
 def _write_table(rows, columns, path_csv):
     import pandas as pd
 
+    from experiments import runs
+
     df = pd.DataFrame(rows, columns=list(columns))
-    tmp = path_csv + ".tmp"
-    df.to_csv(tmp, index=False)
-    os.replace(tmp, path_csv)
-    pq = path_csv[:-4] + ".parquet"
-    df.to_parquet(pq + ".tmp", index=False)
-    os.replace(pq + ".tmp", pq)
+    runs.atomic_write(path_csv, lambda tmp: df.to_csv(tmp, index=False))
+    runs.atomic_write(path_csv[:-4] + ".parquet", lambda tmp: df.to_parquet(tmp, index=False))
     return df
 
 
@@ -379,10 +377,9 @@ def main(argv=None):
                   "included); bits are the question's entropy drop.", ""]
         lines += people_against_agents(trials, agent_rows(args.agents))
     text = "\n".join(lines) + "\n"
-    path = os.path.join(args.out, "report.md")
-    with open(path + ".tmp", "w") as f:
-        f.write(text)
-    os.replace(path + ".tmp", path)
+    from experiments import runs
+
+    runs.atomic_write_text(os.path.join(args.out, "report.md"), text)
     print(text)
 
 
