@@ -271,7 +271,9 @@ def test_other_refusals_have_one_message(lab):
     auth, _ = join(client)
     tr = client.get("/api/next", headers=auth).json()["trial"]
     rows = rows_for(tr["spec"], 5)
-    rows[0][5] += 1.0  # frame 0 must be the trial's start state
+    # frame 0 must be the trial's start state: puck 1 moved 0.1 m towards the middle, so the
+    # row stays inside the arena whatever trial the participant drew
+    rows[0][5] += 0.1 if rows[0][5] < 3.0 else -0.1
     r = client.post(f"/api/trials/{tr['id']}/frames", headers=auth,
                     json={"seq": 0, "start": 0, "frames": rows})
     assert r.status_code == 400 and "start state" in r.json()["detail"]
