@@ -30,7 +30,6 @@ import argparse
 import functools
 import json
 import os
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -194,7 +193,7 @@ def main(argv=None):
             print(json.dumps(dict(engine=engine, group=g, **s)))
     if args.out:
         os.makedirs(args.out, exist_ok=True)
-        atomic_write_text(Path(args.out) / "replay_fidelity.json", json.dumps(
+        atomic_write_text(os.path.join(args.out, "replay_fidelity.json"), json.dumps(
             dict(window=args.window, games=len(logs), result=result), indent=1))
 
 

@@ -6,6 +6,8 @@ import json
 import re
 from pathlib import Path
 
+from physim.observer import PRUNE_MARGIN
+
 ROOT = Path(__file__).resolve().parents[1]
 DOC = (ROOT / "docs" / "observer.md").read_text()
 RUNS = [json.loads(line) for line in
@@ -46,10 +48,11 @@ def test_prune_benchmark_table_is_the_runs():
         assert line in DOC, line
     games = [d for d in RUNS if d["what"] == "games"]
     (alive,) = [d for d in RUNS if d["what"] == "alive"]
-    counts = alive["alive_before_action"]["24.0"]  # ObserverConfig's default margin, 24 nats
+    margin = str(PRUNE_MARGIN)  # the observer's margin, the one the docs quote
+    counts = alive["alive_before_action"][margin]
     listed = ", ".join(f"{c:.0f}" for c in counts[:-1]) + f" and {counts[-1]:.0f}"
     text = " ".join(DOC.split())
-    share = 100 * alive["share_of_first_8"]["24.0"]
+    share = 100 * alive["share_of_first_8"][margin]
     assert (f"averaged over the games still playing, are {listed}; the first 8 actions simulate "
             f"{share:.1f}% of what the full computation would") in text
     assert len(games) == 3 and all(d["games_with_other_actions"] == 0 for d in games)
