@@ -101,6 +101,7 @@ from flax import struct
 from physim.physics.batching import STATE_TRAILING, flatten_batch, self_batching
 from physim.physics.config import WorldConfig
 from physim.hypotheses import HypothesisSpace
+from physim import trace_cache
 from physim.physics.state import N_PUCKS, PuckState
 from physim.physics.stepper import rollout_flat
 from physim.physics.validation import check_inputs
@@ -750,8 +751,10 @@ def simulate_log_likelihood(cfg_world: WorldConfig, cfg_obs: ObserverConfig,
             jnp.asarray(true_forces, jnp.float32), jnp.asarray(obj, jnp.int32),
             jnp.asarray(path, jnp.float32), jnp.asarray(hyp_masses, jnp.float32),
             jnp.asarray(hyp_forces, jnp.float32), jnp.asarray(log_prior, jnp.float32), active)
-    final, observation, sq_speed, sq_angle, alive, *per_frame = _pruned_fn(
-        cfg_world, cfg_obs.window_frames, features)(*args)
+    statics = (cfg_world, cfg_obs.window_frames, features)
+    # an eager call runs the program kept on disk by an earlier process, untraced
+    final, observation, sq_speed, sq_angle, alive, *per_frame = trace_cache.call(
+        "_pruned_any", _pruned_fn(*statics), args, statics)
     log_lik = _pruned_log_likelihood_jit(cfg_obs, sq_speed, sq_angle, alive, active)
     if features:
         return (final, observation, log_lik, alive, *per_frame)
