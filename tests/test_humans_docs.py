@@ -74,14 +74,20 @@ def test_people_and_agents_table_is_the_runs():
     t99 = [next(t for t, x in zip(a["curves"]["time_s"], a["curves"]["accuracy"]) if x >= 0.99)
            for a in table["mass"]["agents"].values()]
     assert f"in 99% of them by {min(t99):.0f}-{max(t99):.0f} s" in text
-    belief, rand = table["force"]["agents"]["belief"], table["force"]["agents"]["random"]
-    for q, k in (("mass", "bits_5s"), ("mass", "bits_10s"), ("force", "bits_5s"),
-                 ("force", "bits_10s"), ("force", "bits_30s")):
-        assert all(table[q]["agents"]["belief"][k] >= a[k] for a in table[q]["agents"].values())
-    assert (f"the whole {table['mass']['agents']['belief']['bits_5s']:.2f} bits of the mass "
-            f"question by 5 s, and on the force question {belief['bits_10s']:.2f} bits by 10 s "
-            f"and {belief['bits_30s']:.2f} by 30 s, against random actions' "
-            f"{rand['bits_10s']:.2f} and {rand['bits_30s']:.2f}") in text
+    mass_agents, force_agents = table["mass"]["agents"], table["force"]["agents"]
+    belief, plan, rand = (force_agents[k] for k in ("belief", "planner", "random"))
+    for k in ("bits_5s", "bits_10s"):
+        assert all(mass_agents["belief"][k] >= a[k] for a in mass_agents.values())
+        assert all(plan[k] >= a[k] for a in force_agents.values())
+    assert all(belief["bits_30s"] >= a["bits_30s"] for a in force_agents.values())
+    assert (f"gathers the whole {mass_agents['belief']['bits_5s']:.2f} bits of the mass question "
+            f"by 5 s (the planner {mass_agents['planner']['bits_5s']:.2f} too)") in text
+    assert (f"the planner gathers the most by 5 and 10 s ({plan['bits_5s']:.2f} and "
+            f"{plan['bits_10s']:.2f} bits, against the belief agent's {belief['bits_5s']:.2f} and "
+            f"{belief['bits_10s']:.2f} and random actions' {rand['bits_5s']:.2f} and "
+            f"{rand['bits_10s']:.2f}), and the belief agent the most by 30 s "
+            f"({belief['bits_30s']:.2f} bits; the planner {plan['bits_30s']:.2f}, random actions "
+            f"{rand['bits_30s']:.2f})") in text
 
 
 def test_report_section_reads_the_benchmark_of_record(tmp_path):
@@ -143,3 +149,39 @@ def test_benchmark_strategy_tables_are_the_runs():
             f"mass against {ev['knocking']['force']:.2f} on force, shaking "
             f"{ev['shaking']['mass']:.2f} against {ev['shaking']['force']:.2f})") in text
     assert f"(p = {en['p']:.2g}). Neither of the paper's two claims holds" in text
+
+
+def test_benchmark_planner_mix_and_information_rates_are_the_runs():
+    """What docs/humans.md says of the planner's mix on the human task and of the strategy
+    that yields the most target bits per second, read from benchmark_strategies.json."""
+    d = json.loads((RESULTS / "benchmark_strategies.json").read_text())
+    text = DOC.replace("\n", " ")
+    c, plan = d["claims"], d["policies"]["planner"]
+    ms, en = c["mass_strategies_more_on_mass"]["planner"], c["encroach_more_on_force"]["planner"]
+    assert ms["verdict"] == en["verdict"] == "does not hold"
+    assert (f"(mass strategies {ms['mass']:.2f} of its periods on mass against {ms['force']:.2f} "
+            f"on force, p = {ms['p']:.2g}; encroaching {en['mass']:.2f} against "
+            f"{en['force']:.2f}, p = {en['p']:.2g})") in text
+    for goal in ("mass", "force"):
+        shares = {k: v for k, v in plan[goal]["shares"].items() if k not in ("multiple", "unclear")}
+        ranked = sorted(shares, key=shares.get, reverse=True)
+        assert ranked[:2] == ["launching", "knocking"], goal
+    assert (f"({100 * plan['mass']['shares']['launching']:.0f}% and "
+            f"{100 * plan['force']['shares']['launching']:.0f}% of its periods)") in text
+    assert (f"makes {plan['mass']['periods_per_game']:.1f} control periods per game and watches "
+            f"{100 * plan['mass']['watching_share']:.0f}% of the trial") in text
+    mi = c["most_informative"]
+    for goal, best, second, third in (("mass", "encroaching", "controlling", "launching"),
+                                      ("force", "launching", "knocking", None)):
+        rates = mi[goal]["rates"]
+        assert sorted(rates, key=rates.get, reverse=True)[:3 if third else 2] == \
+            [best, second] + ([third] if third else [])
+    m, f = mi["mass"]["rates"], mi["force"]["rates"]
+    assert (f"encroaching ({m['encroaching']:.3f} bits/s, then controlling "
+            f"{m['controlling']:.3f} and launching {m['launching']:.3f})") in text
+    assert f"launching ({f['launching']:.3f}, then knocking {f['knocking']:.3f})" in text
+    best = c["best_mix_is_what_agents_do"]
+    assert sorted(k for k, v in best["force"].items() if v["verdict"] == "holds") == \
+        ["planner", "random"]
+    assert best["force"]["belief"]["most_time_in"] == "knocking"
+    assert all(v["verdict"] == "does not hold" for v in best["mass"].values())
