@@ -29,6 +29,7 @@ from typing import Callable, Optional
 
 import jax
 import jaxlib
+import numpy as np
 
 _PACKAGE = Path(__file__).resolve().parent
 FOLDER_NAME = "exported"
@@ -125,16 +126,14 @@ def call(name: str, fn: Callable, args: tuple, statics=()):
     fn: a function of ``args`` alone (static settings already bound, and listed in
       ``statics``, whose ``repr`` joins the key). args: a tuple of pytrees of jax arrays.
     Where any leaf is a tracer or the leaves span several devices, or the cache is off, this
-    is ``fn(*args)``. Otherwise the outputs are committed to the inputs' device.
+    is ``fn(*args)``. The outputs are committed to a device where an input is, as a jitted
+    function's are.
     """
     leaves, in_tree = jax.tree_util.tree_flatten(args)
     where = folder()
     device = _one_device(leaves) if where is not None else None
     if device is None:
         return fn(*args)
-    # an exported program's outputs are committed to their device: commit the inputs too, so
-    # that feeding them back (the next step's world) finds the same executable
-    leaves = [x if x.committed else jax.device_put(x, device) for x in leaves]
     avals = tuple(str(jax.typeof(x)) for x in leaves)
     memo = (name, statics, in_tree, avals)
     program = _LOADED.get(memo)
@@ -145,4 +144,11 @@ def call(name: str, fn: Callable, args: tuple, statics=()):
             program = _export(path, name, fn, args, in_tree, leaves)
         _LOADED[memo] = program
     run, out_tree = program
-    return jax.tree_util.tree_unflatten(out_tree, run(*leaves))
+    outs = run(*leaves)
+    if not any(x.committed for x in leaves):
+        # an exported program's outputs are committed to their device, where a jitted one's
+        # are not when its inputs are not: hand them back uncommitted (a copy through the
+        # host), so that feeding them back in (the next step's world) finds the programs
+        # already compiled for uncommitted inputs
+        outs = [jax.device_put(np.asarray(x)) for x in outs]
+    return jax.tree_util.tree_unflatten(out_tree, outs)

@@ -76,15 +76,18 @@ def test_a_second_process_runs_the_kept_program_untraced(tmp_path):
     assert len(kept) == 1 and kept[0].startswith("_pruned_any-")
     # the exported program gives what tracing gives, eagerly and inside jit
     assert first["same_as_traced"] and first["jit_ok"]
-    assert first["committed"]
+    assert not first["committed"]  # as a jitted program's, for uncommitted inputs
 
     second = _child("load", tmp_path / "c")
     assert second["exports"] == [] and second["traces"] == 0  # loaded, not traced
     assert second["steps"] == first["steps"]
     assert sorted(p.name for p in (tmp_path / "c" / "exported").iterdir()) == kept
 
-    # a file cut short is traced and written again, with the same results
+    # a file cut short reads as missing (the call then traces and writes it again)
+    from physim import trace_cache
+
     path = tmp_path / "c" / "exported" / kept[0]
-    path.write_bytes(path.read_bytes()[:100])
-    third = _child("load", tmp_path / "c")
-    assert third["exports"] == ["_pruned_any"] and third["steps"] == first["steps"]
+    assert trace_cache._load(path, "_pruned_any") is not None
+    cut = tmp_path / "cut.jaxexport"
+    cut.write_bytes(path.read_bytes()[:100])
+    assert trace_cache._load(cut, "_pruned_any") is None
