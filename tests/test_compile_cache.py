@@ -59,3 +59,16 @@ def test_the_compile_log_names_each_compile(tmp_path):
     assert rows and all(set(r) == {"pid", "fun_name", "seconds"} for r in rows)
     assert any("lambda" in r["fun_name"] for r in rows) and all(r["seconds"] >= 0 for r in rows)
     assert len({r["pid"] for r in rows}) == 1
+
+
+def test_the_first_step_timings_quoted_are_the_run():
+    """docs/physics.md's cold and warm first-step times are docs/results/compile/first_step.json's."""
+    d = json.loads((ROOT / "docs" / "results" / "compile" / "first_step.json").read_text())
+    before, after = d["trees"]["26866d1"], d["trees"]["b7aff59"]
+    assert d["repeats"] == 5 and before["result"] == after["result"]  # the same game
+    text = " ".join((ROOT / "docs" / "physics.md").read_text().split())
+    r = after["ratio_to_first_tree"]
+    assert (f"cold {after['cold']['first_s']:.1f} s against {before['cold']['first_s']:.1f} s "
+            f"({r['cold']:.2f}x), warm {after['warm']['first_s']:.2f} s against "
+            f"{before['warm']['first_s']:.2f} s ({r['warm']:.2f}x). Importing physim takes another "
+            f"{after['warm']['import_s']:.1f} s") in text
