@@ -45,6 +45,12 @@ def test_python_blocks_run_as_written(path, tmp_path):
     p = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
                        text=True, timeout=1200)
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-4000:]
+    if name == "README.md":  # the outputs the README says its examples print
+        quoted = re.findall(r"prints `([^`]+)`", path.read_text())
+        lines = p.stdout.splitlines()
+        assert quoted and len(quoted) <= len(lines), (quoted, p.stdout)
+        for q in quoted:
+            assert any(line.startswith(q.removesuffix("...")) for line in lines), (q, p.stdout)
 
 
 def test_readme_is_a_front_page():
