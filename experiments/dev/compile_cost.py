@@ -3,12 +3,15 @@ distinct programs any command compiles.
 
     python -m experiments.dev.compile_cost [--repeats 7]
     python -m experiments.dev.compile_cost --command experiments.reproduce --quick --out DIR
+    python -m experiments.dev.compile_cost --save FILE --top 40 --command MODULE ARGS...
 
 With ``--command MODULE ARGS...`` it runs ``python -m MODULE ARGS...`` with no persistent
 cache and ``$PHYSIM_COMPILE_LOG`` set (:func:`physim.compile_cache.log_compiles`), so every
 process of the command (reproduce's workers too) logs each XLA compile, and prints one JSON
 line: the command's wall time, its compiles, their total seconds, the distinct programs
-(by function name) and, per program, how often and how long it compiled, longest first.
+(by function name) and, per program, how often and how long it compiled, longest first
+(``--top N`` of them, default 20); ``--save FILE`` (before ``--command``) also writes it to
+FILE, atomically.
 
 Compiling dominates short runs (``reproduce --quick``, the tests): every distinct program
 carries the physics. This prints, for ``jit(env.step)`` on the reference space: compile
@@ -94,8 +97,15 @@ def main(argv=None) -> int:
         i = argv.index("--command")
         if i + 1 >= len(argv):
             sys.exit("--command needs a module to run, e.g. --command experiments.reproduce --quick")
-        out = command_compiles(argv[i + 1:])
+        head = argparse.ArgumentParser(prog="python -m experiments.dev.compile_cost")
+        head.add_argument("--save", metavar="FILE", help="also write the JSON line to FILE")
+        head.add_argument("--top", type=int, default=20, help="programs listed, longest first")
+        opts = head.parse_args(argv[:i])
+        out = command_compiles(argv[i + 1:], top=opts.top)
         print(json.dumps(out))
+        if opts.save:
+            from experiments import runs
+            runs.atomic_write_text(opts.save, json.dumps(out, indent=1) + "\n")
         return out["returncode"]
     ap = argparse.ArgumentParser(prog="python -m experiments.dev.compile_cost",
                                  description=__doc__.splitlines()[0])
