@@ -92,7 +92,7 @@ def check_conditions(env, conditions) -> np.ndarray:
 @functools.lru_cache(maxsize=32)
 def _play_fn(env, act):
     @jax.jit
-    def run(params, key, conditions, target_index):
+    def test_games(params, key, conditions, target_index):
         # the target index is an argument: both tasks play one program (a policy that reads
         # no target itself, e.g. a network or random, compiles once for mass and force)
         env_t = env.with_target_index(target_index)
@@ -118,7 +118,7 @@ def _play_fn(env, act):
         solved = jnp.sum(out["target_bits"], axis=1) >= env_t.task_threshold()
         return dict(out, done_step=done_step, solved=solved)
 
-    return run
+    return test_games
 
 
 def play_until_done(state, key, buffers: dict, act: Callable, step: Callable,

@@ -75,7 +75,7 @@ def _play_fn(env, act, n_steps: int, mouse: bool):
     space = O.space_arrays(env.space)
 
     @jax.jit
-    def run(params, key, conditions, target_index):
+    def benchmark_games(params, key, conditions, target_index):
         # discrete: the target is traced, so both questions play one program
         env_t = env if mouse else env.with_target_index(target_index)
         state = jax.vmap(env_t.reset_to)(conditions)
@@ -107,7 +107,7 @@ def _play_fn(env, act, n_steps: int, mouse: bool):
         return (target.T, mismatched.T, jnp.swapaxes(lm, 0, 1), jnp.swapaxes(lf, 0, 1),
                 jnp.swapaxes(actions, 0, 1), held.T)
 
-    return run
+    return benchmark_games
 
 
 @functools.lru_cache(maxsize=None)

@@ -110,7 +110,7 @@ def _play_fn(cfg, env, policy, proposals, apply_fn):
     act = _act_fn(cfg, policy, proposals, apply_fn)
 
     @jax.jit
-    def run(params, key, conditions, target_index):
+    def curiosity_test_games(params, key, conditions, target_index):
         env_t = env.with_target_index(target_index)
         gs = start(cfg, env_t, conditions)
         n = conditions.shape[0]
@@ -147,7 +147,7 @@ def _play_fn(cfg, env, policy, proposals, apply_fn):
         solved = jnp.sum(out["target_bits"], axis=1) >= env_t.task_threshold()
         return dict(out, done_step=done_step, solved=solved)
 
-    return run
+    return curiosity_test_games
 
 
 def check_policy(policy: str, proposals: int) -> None:

@@ -251,8 +251,10 @@ def _commit(carry):
 def _chunk_fn(cfg, env, n_seeds, layout):
     # the env's target index and where the TD target bootstraps from are arguments, not
     # constants: the two tasks, and the plain MLP and MLP + target, compile one program
-    fn = lambda carry, args: run_chunk(cfg, env.with_target_index(args[1]), carry, args[0],
-                                       layout, args[2])
+    def training_chunk(carry, args):  # the name the compile log shows
+        return run_chunk(cfg, env.with_target_index(args[1]), carry, args[0], layout, args[2])
+
+    fn = training_chunk
     if n_seeds is not None:
         fn = layout.map_seeds(fn)
     if layout.mesh is None:

@@ -66,7 +66,7 @@ def play(env, policy: MousePolicy, key: jax.Array, conditions) -> dict:
 @functools.lru_cache(maxsize=16)
 def _play_fn(env, act):
     @jax.jit
-    def run(params, key, conditions):
+    def mouse_test_games(params, key, conditions):
         n = conditions.shape[0]
         state = jax.vmap(env.reset_to)(conditions)
         z_f = jnp.zeros((n, MAX_WINDOWS), jnp.float32)
@@ -89,7 +89,7 @@ def _play_fn(env, act):
         return dict(out, done_step=done_step, done_frame=done_step * WINDOW_FRAMES,
                     solved=solved)
 
-    return run
+    return mouse_test_games
 
 
 def game_records(games: dict, conditions) -> list[dict]:
