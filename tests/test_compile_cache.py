@@ -72,3 +72,22 @@ def test_the_first_step_timings_quoted_are_the_run():
             f"({r['cold']:.2f}x), warm {after['warm']['first_s']:.2f} s against "
             f"{before['warm']['first_s']:.2f} s ({r['warm']:.2f}x). Importing physim takes another "
             f"{after['warm']['import_s']:.1f} s") in text
+
+
+def test_the_quick_reproduction_programs_quoted_are_the_run():
+    """docs/physics.md's table of what reproduce --quick compiles is compile_cost's saved
+    summary (docs/results/compile/reproduce_quick.json)."""
+    d = json.loads((ROOT / "docs" / "results" / "compile" / "reproduce_quick.json").read_text())
+    assert d["returncode"] == 0 and d["command"].startswith("experiments.reproduce --quick")
+    text = (ROOT / "docs" / "physics.md").read_text()
+    flat = " ".join(text.split())
+    assert (f"{d['wall_s']:.0f} s wall in {d['processes']} processes, {d['programs']} distinct "
+            f"programs compiled {d['compiles']} times, {d['compile_s']:.0f} s of compiling") in flat
+    top = d["longest"][:5]
+    for r in top:
+        assert any(line.startswith(f"| `{r['fun_name']}` |") and
+                   line.endswith(f"| {r['compiles']} | {r['seconds']:.1f} |")
+                   for line in text.splitlines()), r
+    rest_n = d["compiles"] - sum(r["compiles"] for r in top)
+    rest_s = d["compile_s"] - sum(r["seconds"] for r in top)
+    assert f"The other {rest_n} compiles, {rest_s:.0f} s together" in flat

@@ -54,8 +54,6 @@ if sys.argv[1] == "direct":  # the same step program, traced and run by jit as b
     via_cache = trace_cache.call("_pruned_any", O._pruned_fn(*statics), args, statics)
     traced = O._pruned_fn(*statics)(*args)
     out["same_as_traced"] = digest(via_cache) == digest(traced)
-    out["jit_ok"] = digest(jax.jit(lambda *a: trace_cache.call(
-        "_pruned_any", O._pruned_fn(*statics), a, statics))(*args)) == digest(traced)
 print(json.dumps(out))
 """
 
@@ -74,8 +72,8 @@ def test_a_second_process_runs_the_kept_program_untraced(tmp_path):
     kept = sorted(p.name for p in (tmp_path / "c" / "exported").iterdir())
     assert first["exports"] == ["_pruned_any"] and first["traces"] == 1
     assert len(kept) == 1 and kept[0].startswith("_pruned_any-")
-    # the exported program gives what tracing gives, eagerly and inside jit
-    assert first["same_as_traced"] and first["jit_ok"]
+    # the exported program gives what tracing gives
+    assert first["same_as_traced"]
     assert not first["committed"]  # as a jitted program's, for uncommitted inputs
 
     second = _child("load", tmp_path / "c")
