@@ -1,4 +1,5 @@
-"""Run directories on disk: atomic files, the metrics log, orbax checkpoints.
+"""Run directories on disk: the metrics log, orbax checkpoints, and atomic files (the writers
+of :mod:`physim.atomic_files`, re-exported here for the commands).
 
 A run directory holds ``config.json`` (the TrainConfig), ``metrics.jsonl`` (one line per
 training episode, appended after every chunk, then fsynced) and ``checkpoint/`` (orbax, the
@@ -14,27 +15,14 @@ import json
 import logging
 import math
 import os
-import secrets
 import tempfile
 from pathlib import Path
-from typing import Callable, Iterable, Optional
+from typing import Iterable, Optional
 
 import jax
 import orbax.checkpoint as ocp
 
-
-def _new_temp(path: Path) -> str:
-    """An empty, new file beside ``path``, created with mode 0o666 less the umask (as
-    ``open`` would; tempfile.mkstemp makes 0o600, which left reports readable by the owner
-    only)."""
-    while True:
-        tmp = str(path.parent / f"{path.name}.{secrets.token_hex(6)}.tmp")
-        try:
-            fd = os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666)
-        except FileExistsError:
-            continue
-        os.close(fd)
-        return tmp
+from physim.atomic_files import atomic_write, atomic_write_text  # noqa: F401 (re-exported)
 
 
 def check_writable(ap, *dirs, flag: str = "--out") -> None:
@@ -59,24 +47,6 @@ def check_writable(ap, *dirs, flag: str = "--out") -> None:
                        f"{e.strerror or e}\n")
 
 
-def atomic_write(path: Path, write: Callable[[str], None]) -> None:
-    """Call ``write(tmp_path)`` then rename onto ``path``: readers never see half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _new_temp(path)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    def write(tmp):
-        with open(tmp, "w") as f:
-            f.write(text)
-    atomic_write(path, write)
 
 
 def json_safe(x):

@@ -40,10 +40,11 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import tempfile
 from typing import Sequence
 
 import numpy as np
+
+from physim.atomic_files import atomic_write
 
 N_PUCKS = 4
 TASKS = ("mass", "force", "both")
@@ -135,18 +136,10 @@ def save_logs(path, logs: Sequence[GameLog]) -> None:
     for name in ("task", "world", "player"):
         arrays[name] = np.array([getattr(g, name) for g in logs], dtype=str)
     arrays["meta"] = np.array([json.dumps(g.meta, sort_keys=True) for g in logs], dtype=str)
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".npz.tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
+    def write(tmp):
+        with open(tmp, "wb") as f:  # a file object: np.savez would add ".npz" to a name
             np.savez_compressed(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, write)
 
 
 def load_logs(path) -> list[GameLog]:

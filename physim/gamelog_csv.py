@@ -21,6 +21,7 @@ import os
 
 import numpy as np
 
+from physim.atomic_files import atomic_write
 from physim.bramley import LF_PAIRS, force_matrix
 from physim.gamelog import GameLog
 
@@ -85,25 +86,31 @@ def read_csv_logs(path) -> list[GameLog]:
     return logs
 
 
+def _csv_rows(logs, ids):
+    """The schema's rows of GameLogs ``logs`` named ``ids``, one per frame."""
+    for gid, g in zip(ids, logs):
+        answers = g.meta.get("answers", {})
+        conf = g.meta.get("confidence", {})
+        per_game = ([g.world, g.task, g.player] + [repr(float(m)) for m in g.masses]
+                    + [repr(float(g.forces[i, j])) for i, j in LF_PAIRS]
+                    + [answers.get("mass", ""), answers.get("force", ""),
+                       conf.get("mass", ""), conf.get("force", "")])
+        for t in range(g.n_frames):
+            cur = ["" if not np.isfinite(c) else repr(float(c)) for c in g.cursor[t]]
+            pucks = [repr(float(v)) for k in range(4)
+                     for v in (g.pos[t, k, 0], g.pos[t, k, 1], g.vel[t, k, 0], g.vel[t, k, 1])]
+            yield ([gid, t, repr(float(g.time_ms[t]))] + cur
+                   + [int(g.held[t]), int(g.button[t])] + pucks + per_game)
+
+
 def write_csv_logs(path, logs, game_ids=None) -> None:
     """Write GameLogs in the schema above (atomically)."""
     logs = list(logs)
     ids = list(game_ids) if game_ids is not None else [str(i) for i in range(len(logs))]
-    tmp = os.fspath(path) + ".tmp"
-    with open(tmp, "w", newline="") as f:
-        w = csv.writer(f, lineterminator="\n")
-        w.writerow(FRAME_COLUMNS + GAME_COLUMNS + ANSWER_COLUMNS)
-        for gid, g in zip(ids, logs):
-            answers = g.meta.get("answers", {})
-            conf = g.meta.get("confidence", {})
-            per_game = ([g.world, g.task, g.player] + [repr(float(m)) for m in g.masses]
-                        + [repr(float(g.forces[i, j])) for i, j in LF_PAIRS]
-                        + [answers.get("mass", ""), answers.get("force", ""),
-                           conf.get("mass", ""), conf.get("force", "")])
-            for t in range(g.n_frames):
-                cur = ["" if not np.isfinite(c) else repr(float(c)) for c in g.cursor[t]]
-                pucks = [repr(float(v)) for k in range(4)
-                         for v in (g.pos[t, k, 0], g.pos[t, k, 1], g.vel[t, k, 0], g.vel[t, k, 1])]
-                w.writerow([gid, t, repr(float(g.time_ms[t]))] + cur
-                           + [int(g.held[t]), int(g.button[t])] + pucks + per_game)
-    os.replace(tmp, path)
+
+    def write(tmp):
+        with open(tmp, "w", newline="") as f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(FRAME_COLUMNS + GAME_COLUMNS + ANSWER_COLUMNS)
+            w.writerows(_csv_rows(logs, ids))
+    atomic_write(path, write)

@@ -21,15 +21,15 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import os
 import pickle
-import tempfile
 from pathlib import Path
 from typing import Callable, Optional
 
 import jax
 import jaxlib
 import numpy as np
+
+from physim.atomic_files import atomic_write_bytes
 
 _PACKAGE = Path(__file__).resolve().parent
 FOLDER_NAME = "exported"
@@ -73,19 +73,6 @@ def _file_key(name: str, statics, in_tree, avals) -> str:
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:32]
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _named(fn: Callable, name: str) -> Callable:
     fn.__name__ = fn.__qualname__ = name  # the compile log and the HLO module keep the name
     return fn
@@ -112,7 +99,7 @@ def _export(path: Path, name: str, fn: Callable, args, in_tree, leaves):
 
     exported = jax.export.export(jax.jit(_named(flat, name)))(*leaves)
     try:
-        _write_atomic(path, pickle.dumps(dict(exported=bytes(exported.serialize()),
+        atomic_write_bytes(path, pickle.dumps(dict(exported=bytes(exported.serialize()),
                                               out_tree=out_tree[0])))
     except OSError:
         pass  # a read-only cache: this process still uses the program it traced

@@ -22,6 +22,7 @@ import io
 import os
 
 from physim import bramley
+from physim.atomic_files import atomic_write_text
 
 
 def _write(path, header, rows):
@@ -29,10 +30,7 @@ def _write(path, header, rows):
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
     w.writerows(rows)
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(buf.getvalue())
-    os.replace(tmp, path)
+    atomic_write_text(path, buf.getvalue())
 
 
 def main(argv=None):

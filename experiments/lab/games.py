@@ -28,13 +28,12 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from experiments.lab.store import FRAME_COLUMNS, Store
+from physim.atomic_files import atomic_write_text
 from physim.gamelog import GameLog
 
 TRIAL_COLUMNS = ["trial_id", "participant", "study", "trial_index", "attempt", "task", "world",
@@ -179,24 +178,11 @@ def export_jsonl(store: Store) -> str:
     return "".join(x + "\n" for x in lines)
 
 
-def write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def export(db_path, out_dir) -> list[Path]:
     """Write trials.csv and frames.csv of the committed trials into out_dir (atomically)."""
     store = _store(db_path)
     out = Path(out_dir)
     paths = [out / "trials.csv", out / "frames.csv"]
-    write_atomic(paths[0], trials_csv(store))
-    write_atomic(paths[1], frames_csv(store))
+    atomic_write_text(paths[0], trials_csv(store))
+    atomic_write_text(paths[1], frames_csv(store))
     return paths
