@@ -49,6 +49,7 @@ import numpy as np
 
 from physim import strategies as S
 from physim.gamelog import load_logs
+from physim.physics import WorldConfig
 
 REPO = Path(__file__).resolve().parents[1]
 HUMAN_TABLE = REPO / "docs" / "strategies" / "human_exp2.json"
@@ -319,25 +320,31 @@ def grain_agreement(logs, cfg: S.StrategyConfig = S.StrategyConfig()) -> dict:
     """Per task: how often a discrete game's periods get the same labels when the game is
     replayed at the mouse task's grain (:func:`experiments.gamelogs.regrain`: the same start
     and held pucks, the cursor moving at a constant velocity per 10-frame window to the same
-    points) as when it is replayed as played. The discrete games of the "paper" world."""
+    points) as when it is replayed as played, each in its own world's physics. Keyed by task
+    for the "paper" world's discrete games, by "<world> <task>" for another world's."""
     from experiments.gamelogs import regrain
+    from physim.conditions import named_world
 
     out = {}
-    for tk in ("mass", "force"):
-        mine = [g for g in logs if g.task == tk and g.world == "paper"
+    worlds = sorted({g.world for g in logs if g.meta.get("kind") == "discrete"},
+                    key=lambda w: (w != "paper", w))
+    for world, tk in ((w, t) for w in worlds for t in ("mass", "force")):
+        mine = [g for g in logs if g.task == tk and g.world == world
                 and g.meta.get("kind") == "discrete"]
         if not mine:
             continue
-        same, coarse = regrain(mine)
+        physics = named_world(world) if world != "paper" else None
+        same, coarse = regrain(mine, cfg=physics or WorldConfig())
         a, b = S.classify(same, cfg), S.classify(coarse, cfg)
         if len(a.game) != len(b.game):
             raise RuntimeError("regrain changed the periods")
         n = max(len(a.game), 1)
-        out[tk] = dict(games=len(mine), periods=int(len(a.game)),
-                       primary=round(float((a.primary == b.primary).mean()), 4) if len(a.game) else None,
-                       strict=round(float((a.label == b.label).mean()), 4) if len(a.game) else None,
-                       events={c: round(float((a.flags[:, j] == b.flags[:, j]).sum() / n), 4)
-                               for j, c in enumerate(S.PREDICATES)})
+        share = lambda x, y: round(float((x == y).mean()), 4) if len(a.game) else None  # noqa: E731
+        out[tk if world == "paper" else f"{world} {tk}"] = dict(
+            games=len(mine), periods=int(len(a.game)), primary=share(a.primary, b.primary),
+            strict=share(a.label, b.label),
+            events={c: round(float((a.flags[:, j] == b.flags[:, j]).sum() / n), 4)
+                    for j, c in enumerate(S.PREDICATES)})
     return out
 
 

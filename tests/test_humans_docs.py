@@ -185,3 +185,19 @@ def test_benchmark_planner_mix_and_information_rates_are_the_runs():
         ["planner", "random"]
     assert best["force"]["belief"]["most_time_in"] == "knocking"
     assert all(v["verdict"] == "does not hold" for v in best["mass"].values())
+
+
+def test_benchmark_grain_agreement_is_the_runs():
+    """The grain agreement docs/humans.md quotes for the human benchmark's discrete games, and
+    for physim's own task beside it, read from the runs' strategies.json files."""
+    bench = json.loads((RESULTS / "benchmark_strategies.json").read_text())["grain_agreement"]
+    own = json.loads((RESULTS.parent / "strategies" / "strategies.json").read_text())
+    own = own["grain_agreement"]
+    m, f = bench["bramley2018 mass"], bench["bramley2018 force"]
+    text = DOC.replace("\n", " ")
+    assert (f"{100 * m['primary']:.0f}% of the {m['periods']:,} mass-question periods and "
+            f"{100 * f['primary']:.0f}% of the {f['periods']:,} force-question periods (strict "
+            f"labels {100 * m['strict']:.0f}% and {100 * f['strict']:.0f}%)") in text
+    assert (f"agree on {100 * own['mass']['primary']:.0f}% (mass) and "
+            f"{100 * own['force']['primary']:.0f}% (force;") in text
+    assert max(m["primary"], f["primary"]) < min(own["mass"]["primary"], own["force"]["primary"])
