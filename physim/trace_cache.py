@@ -57,13 +57,12 @@ def source_digest() -> str:
     return h.hexdigest()
 
 
-def _one_device(leaves):
-    """The one device that holds every leaf, or None (a tracer, a non-array, or several)."""
+def _on_one_device(leaves) -> bool:
+    """Whether every leaf is a concrete array and all of them are on one device."""
     if not all(isinstance(x, jax.Array) and not isinstance(x, jax.core.Tracer)
                for x in leaves):
-        return None
-    devices = {d for x in leaves for d in x.sharding.device_set}
-    return devices.pop() if len(devices) == 1 else None
+        return False
+    return len({d for x in leaves for d in x.sharding.device_set}) == 1
 
 
 def _file_key(name: str, statics, in_tree, avals) -> str:
@@ -88,7 +87,7 @@ def _load(path: Path, name: str):
         return None
 
 
-def _export(path: Path, name: str, fn: Callable, args, in_tree, leaves):
+def _export(path: Path, name: str, fn: Callable, in_tree, leaves):
     out_tree = []
 
     def flat(*xs):
@@ -118,8 +117,7 @@ def call(name: str, fn: Callable, args: tuple, statics=()):
     """
     leaves, in_tree = jax.tree_util.tree_flatten(args)
     where = folder()
-    device = _one_device(leaves) if where is not None else None
-    if device is None:
+    if where is None or not _on_one_device(leaves):
         return fn(*args)
     avals = tuple(str(jax.typeof(x)) for x in leaves)
     memo = (name, statics, in_tree, avals)
@@ -128,7 +126,7 @@ def call(name: str, fn: Callable, args: tuple, statics=()):
         path = where / f"{name}-{_file_key(name, statics, in_tree, avals)}.jaxexport"
         program = _load(path, name) if path.exists() else None
         if program is None:
-            program = _export(path, name, fn, args, in_tree, leaves)
+            program = _export(path, name, fn, in_tree, leaves)
         _LOADED[memo] = program
     run, out_tree = program
     outs = run(*leaves)

@@ -16,6 +16,7 @@ import pytest
 from brax.envs.wrappers import training
 
 from physim import observer as O
+from physim import trace_cache
 from physim.conditions import get_split, make_condition_set
 from physim.env import MAX_ACTIONS, EpisodeState, PhysimEnv
 from physim.hypotheses import small_space
@@ -115,17 +116,24 @@ def test_reference_reset_table_does_not_depend_on_where_it_is_built():
 def test_reset_and_step_trace_one_physics_program(monkeypatch):
     """An eager reset builds its table with the very program an eager step of one episode
     runs: in settings no other test uses, reset and a step trace the observer's pruned
-    physics once between them (so they compile it once, or load it once from the cache)."""
+    physics once between them, or not at all where an earlier process kept the traced
+    program (physim.trace_cache), and they compile or load it once."""
     traces = []
     real = O._pruned_one_kernel
     monkeypatch.setattr(O, "_pruned_one_kernel",
                         lambda *a, **k: traces.append(1) or real(*a, **k))
     cfg_obs = O.ObserverConfig(resync_frames=8)  # 5 windows of 8 frames: a program of its own
     env = PhysimEnv("mass", space=SPACE, conditions=CONDS, cfg_obs=cfg_obs)
+    kept = set(trace_cache._LOADED)
     first = env.reset_to(1)
-    assert len(traces) == 1
+    programs = set(trace_cache._LOADED) - kept
+    if trace_cache.folder() is None:
+        assert len(traces) == 1 and not programs
+    else:  # the one program is kept on disk: traced once, or loaded from an earlier run
+        assert len(programs) == 1 and len(traces) <= 1
+    n = len(traces)
     after = env.step(first, 7)
-    assert len(traces) == 1
+    assert len(traces) == n and set(trace_cache._LOADED) - kept == programs
     assert not np.array_equal(after.obs, first.obs)
 
 
