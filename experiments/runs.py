@@ -47,8 +47,6 @@ def check_writable(ap, *dirs, flag: str = "--out") -> None:
                        f"{e.strerror or e}\n")
 
 
-
-
 def json_safe(x):
     """NaN / inf -> None (JSON has no NaN)."""
     if isinstance(x, float) and not math.isfinite(x):

@@ -39,10 +39,10 @@ def atomic_write(path, write: Callable[[str], None]) -> None:
             os.unlink(tmp)
 
 
-def atomic_write_text(path, text: str, newline=None) -> None:
-    """``text`` as the whole of ``path`` (``newline`` as for ``open``)."""
+def atomic_write_text(path, text: str) -> None:
+    """``text`` as the whole of ``path``."""
     def write(tmp):
-        with open(tmp, "w", newline=newline) as f:
+        with open(tmp, "w") as f:
             f.write(text)
     atomic_write(path, write)
 
