@@ -35,8 +35,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.runs import atomic_write_text
 from physim import bramley
+from physim.atomic_files import atomic_write_text
 from physim.gamelog import GameLog, load_logs
 from physim.physics.config import WorldConfig
 from physim.recorded import world_preset

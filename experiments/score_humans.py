@@ -38,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from physim import bramley, recorded
+from physim.atomic_files import atomic_write, atomic_write_text
 from physim import observer as O
 from physim.gamelog import GameLog, load_logs, save_logs
 from physim.gamelog_csv import read_csv_logs
@@ -192,11 +193,9 @@ def score_games(logs, cfg_obs: O.ObserverConfig = O.ObserverConfig(), game_ids=N
 def _write_table(rows, columns, path_csv):
     import pandas as pd
 
-    from experiments import runs
-
     df = pd.DataFrame(rows, columns=list(columns))
-    runs.atomic_write(path_csv, lambda tmp: df.to_csv(tmp, index=False))
-    runs.atomic_write(path_csv[:-4] + ".parquet", lambda tmp: df.to_parquet(tmp, index=False))
+    atomic_write(path_csv, lambda tmp: df.to_csv(tmp, index=False))
+    atomic_write(path_csv[:-4] + ".parquet", lambda tmp: df.to_parquet(tmp, index=False))
     return df
 
 
@@ -312,15 +311,14 @@ def strategy_lines(logs, out=None) -> list[str]:
     world, question and player kind (:func:`who`), under the coders' shares of Bramley et al.'s
     Exp 2, with the total variation distance to each goal's; also written as
     ``out/strategies.json`` where ``out`` is given."""
-    from experiments import runs
     from experiments.strategies import human_shares, mix_lines, mix_rows
 
     human = human_shares()
     rows = mix_rows(logs, key=lambda g: (who(g), g.world, g.task), human=human)
     if out is not None:
         import json
-        runs.atomic_write_text(os.path.join(out, "strategies.json"),
-                               json.dumps(dict(human=human, groups=rows), indent=1) + "\n")
+        atomic_write_text(os.path.join(out, "strategies.json"),
+                          json.dumps(dict(human=human, groups=rows), indent=1) + "\n")
     return (["The classifier's labels (`physim.strategies`, primary labels, % of control "
              "periods) beside the coders' labels of Exp 2. No Exp 2 frames are public, so the "
              "two are compared as shares, not period by period. A game asked both questions "
@@ -377,9 +375,7 @@ def main(argv=None):
                   "included); bits are the question's entropy drop.", ""]
         lines += people_against_agents(trials, agent_rows(args.agents))
     text = "\n".join(lines) + "\n"
-    from experiments import runs
-
-    runs.atomic_write_text(os.path.join(args.out, "report.md"), text)
+    atomic_write_text(os.path.join(args.out, "report.md"), text)
     print(text)
 
 

@@ -49,7 +49,6 @@ import numpy as np
 
 from physim import strategies as S
 from physim.gamelog import load_logs
-from physim.physics import WorldConfig
 
 REPO = Path(__file__).resolve().parents[1]
 HUMAN_TABLE = REPO / "docs" / "strategies" / "human_exp2.json"
@@ -323,7 +322,7 @@ def grain_agreement(logs, cfg: S.StrategyConfig = S.StrategyConfig()) -> dict:
     points) as when it is replayed as played, each in its own world's physics. Keyed by task
     for the "paper" world's discrete games, by "<world> <task>" for another world's."""
     from experiments.gamelogs import regrain
-    from physim.conditions import named_world
+    from physim.recorded import world_preset
 
     out = {}
     worlds = sorted({g.world for g in logs if g.meta.get("kind") == "discrete"},
@@ -333,8 +332,7 @@ def grain_agreement(logs, cfg: S.StrategyConfig = S.StrategyConfig()) -> dict:
                 and g.meta.get("kind") == "discrete"]
         if not mine:
             continue
-        physics = named_world(world) if world != "paper" else None
-        same, coarse = regrain(mine, cfg=physics or WorldConfig())
+        same, coarse = regrain(mine, cfg=world_preset(world)[0])
         a, b = S.classify(same, cfg), S.classify(coarse, cfg)
         if len(a.game) != len(b.game):
             raise RuntimeError("regrain changed the periods")
