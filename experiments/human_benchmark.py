@@ -19,7 +19,8 @@ Agents: ``random`` (uniform over the 645 actions; 3 seeds), ``planner`` (the gre
 planner, ``agents.planning.planner``, deterministic), ``scripted`` (the scripted mouse
 controller, ``agents.mouse.scripted``, deterministic) and ``mouse_random`` (uniform mouse
 actions; 3 seeds). ``--run RUN ...`` adds trained runs (``experiments.train`` or
-``experiments.train_mouse`` with ``--set hypotheses=bramley2018``; a Q-network's greedy
+``experiments.train_mouse`` in this world: ``--hypotheses bramley2018``, or its subset
+``bramley2018:small:F`` to train on; a Q-network's greedy
 policy, or the mouse PPO's), each named by its model and pooled over the runs given, one
 seed each. ``--resume`` keeps the games already in ``DIR/games.jsonl`` and plays the rest.
 Writes ``DIR/games.jsonl`` (one row per game, written as each agent
@@ -55,6 +56,7 @@ from agents.planning.planner import eig_policy
 from experiments import runs
 from physim import bramley
 from physim import observer as O
+from physim.conditions import named_world
 from physim.gamelog import save_logs
 from physim.mouse import clean_action
 
@@ -133,9 +135,10 @@ def load_run(run_dir):
         cfg, policy = load_policy(d)
         agent, kind, obs = cfg.model, "discrete", (
             "frames+belief" if cfg.model == "belief" else "frames")
-    if cfg.hypotheses != bramley.NAME:
+    if named_world(cfg.hypotheses) != bramley.WORLD:
         raise SystemExit(f"--run {d}: trained on hypotheses={cfg.hypotheses!r}; the benchmark "
-                         f"needs runs trained with --set hypotheses={bramley.NAME}")
+                         f"needs runs trained in its world, with hypotheses={bramley.NAME} "
+                         f"or {bramley.SMALL_PREFIX}F")
     return agent, kind, obs, policy, int(getattr(cfg, "seed", 0)), cfg.task
 
 

@@ -71,6 +71,46 @@ def space() -> HypothesisSpace:
                            force_classes=len(FORCE_ANSWERS))
 
 
+SMALL_PREFIX = NAME + ":small:"
+"""Hypothesis-space names ``"bramley2018:small:F"`` name :func:`small_space` (F force matrices)."""
+
+
+def small_force_codes(n_force: int, seed: int = 0) -> np.ndarray:
+    """The force codes [n_force] of :func:`small_space`: ``n_force / 3`` settings of the other
+    five pairs, drawn without replacement from their 243 (seeded), under each A-B force, in
+    code order. ValueError unless n_force is a multiple of 3 in 3..729."""
+    if isinstance(n_force, bool) or not isinstance(n_force, (int, np.integer)) or not (
+            3 <= n_force <= N_FORCE_CODES and n_force % 3 == 0):
+        raise ValueError(f"n_force must be a multiple of 3 in 3..{N_FORCE_CODES}, got "
+                         f"{n_force!r}")
+    rest = np.sort(np.random.RandomState(seed).choice(_AB_GROUP, n_force // 3, replace=False))
+    return (np.arange(3)[:, None] * _AB_GROUP + rest[None, :]).reshape(-1)
+
+
+def small_space(n_force: int, seed: int = 0) -> HypothesisSpace:
+    """A subset of :func:`space` to train on quickly (as ``small:MxF`` is of the reference
+    space): the 3 mass vectors x the ``n_force`` force matrices of :func:`small_force_codes`,
+    a third of them under each A-B force, so both questions and their answers are the full
+    space's. ``small_space(729)`` is :func:`space`."""
+    return HypothesisSpace(masses=np.array(MASS_VECTORS, np.float32),
+                           forces=forces_from_code(small_force_codes(n_force, seed)),
+                           force_classes=len(FORCE_ANSWERS))
+
+
+def fold_force_index(force_index, n_force: int, seed: int = 0) -> np.ndarray:
+    """Indices into :func:`small_space`'s force matrices of full-space force indices [...]:
+    the same A-B force, and the same setting of the other five pairs where the subset has
+    it, else the subset's setting number (other-pair code mod n_force / 3). So a truth
+    folded into the small space keeps both questions' answers."""
+    codes = small_force_codes(n_force, seed)
+    k = n_force // 3
+    f = np.asarray(force_index, np.int64)
+    ab, rest = f // _AB_GROUP, f % _AB_GROUP
+    kept = codes[:k]  # the other pairs' settings (codes under A-B force 0)
+    at = np.clip(np.searchsorted(kept, rest), 0, k - 1)
+    return ab * k + np.where(kept[at] == rest, at, rest % k)
+
+
 def force_matrix(lf) -> np.ndarray:
     """The symmetric force matrix [..., 4, 4] of the authors' lf1..lf6 values [..., 6]."""
     lf = np.asarray(lf, np.float32)

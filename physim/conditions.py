@@ -205,20 +205,34 @@ def get_split(name: str, seed: int = 0) -> ConditionSet:
 
 
 NAMED_SPACES = ("reference", "bramley2018")
-"""Hypothesis-space names besides "small:MxF": the reference space, and the task of Bramley
-et al. (2018) (``physim.bramley``: its world, 2,187 hypotheses and Exp 2's start states)."""
+"""Hypothesis-space names besides "small:MxF" and "bramley2018:small:F": the reference space,
+and the task of Bramley et al. (2018) (``physim.bramley``: its world, 2,187 hypotheses and
+Exp 2's start states)."""
 
 
 def parse_hypotheses(text: str) -> Optional[tuple[int, int]]:
-    """A hypothesis-space name: one of :data:`NAMED_SPACES` -> None; "small:MxF" -> (M, F)
-    (ValueError otherwise)."""
-    if text in NAMED_SPACES:
+    """A hypothesis-space name: "small:MxF" -> (M, F); one of :data:`NAMED_SPACES` or
+    "bramley2018:small:F" (F a multiple of 3 up to 729: ``physim.bramley.small_space``) ->
+    None. ValueError otherwise."""
+    if text in NAMED_SPACES or _bramley_small(text) is not None:
         return None
     m = re.fullmatch(r"small:(\d+)x(\d+)", text)
     if not m:
-        raise ValueError(f"hypotheses must be 'reference', 'bramley2018' or 'small:MxF', "
-                         f"got {text!r}")
+        raise ValueError(f"hypotheses must be 'reference', 'bramley2018', 'small:MxF' or "
+                         f"'bramley2018:small:F', got {text!r}")
     return int(m.group(1)), int(m.group(2))
+
+
+def _bramley_small(text: str) -> Optional[int]:
+    """F of "bramley2018:small:F" (ValueError if F is not a multiple of 3 in 3..729), else
+    None."""
+    m = re.fullmatch(r"bramley2018:small:(\d+)", text)
+    if not m:
+        return None
+    from physim import bramley
+    n = int(m.group(1))
+    bramley.small_force_codes(n)  # ValueError for a size it cannot have
+    return n
 
 
 def named_split(hypotheses: str, split: str) -> tuple[Optional[HypothesisSpace], ConditionSet]:
@@ -227,12 +241,22 @@ def named_split(hypotheses: str, split: str) -> tuple[Optional[HypothesisSpace],
     subset (:func:`physim.hypotheses.small_space`) with the reference start states and their
     truths folded into it (mass index mod M, force index mod F), for tests and quick runs;
     "bramley2018" -> :func:`physim.bramley.space` and its split's start states (whose world
-    is :func:`named_world`'s)."""
+    is :func:`named_world`'s); "bramley2018:small:F" -> :func:`physim.bramley.small_space`
+    and the same start states, their truths folded into it keeping both questions' answers
+    (:func:`physim.bramley.fold_force_index`)."""
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r}: expected one of {SPLITS}")
     if hypotheses == "bramley2018":
         from physim import bramley
         return bramley.space(), bramley.conditions(split).conditions
+    n_force = _bramley_small(hypotheses)
+    if n_force is not None:
+        from physim import bramley
+        space = bramley.small_space(n_force)
+        cs = bramley.conditions(split).conditions
+        return space, make_condition_set(cs.pos, cs.vel, cs.mass_index,
+                                         bramley.fold_force_index(cs.force_index, n_force),
+                                         space)
     small = parse_hypotheses(hypotheses)
     if small is None:
         return None, get_split(split)
@@ -245,9 +269,9 @@ def named_split(hypotheses: str, split: str) -> tuple[Optional[HypothesisSpace],
 
 def named_world(hypotheses: str):
     """The WorldConfig a hypothesis-space name plays in: ``physim.bramley.WORLD`` for
-    "bramley2018", else None (the environment's default world)."""
+    "bramley2018" and "bramley2018:small:F", else None (the environment's default world)."""
     parse_hypotheses(hypotheses)
-    if hypotheses == "bramley2018":
+    if hypotheses == "bramley2018" or _bramley_small(hypotheses) is not None:
         from physim import bramley
         return bramley.WORLD
     return None

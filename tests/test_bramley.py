@@ -68,6 +68,31 @@ def test_space_and_question_marginals():
         bramley.mass_index([3, 1, 1, 1])
 
 
+def test_small_space_keeps_both_questions_answers():
+    from physim.conditions import named_split, named_world, parse_hypotheses
+
+    sp = bramley.small_space(21)
+    assert (sp.n_masses, sp.n_forces, sp.force_classes) == (3, 21, 3)
+    codes = bramley.small_force_codes(21)
+    assert np.array_equal(sp.force_codes, codes) and np.all(np.diff(codes) > 0)
+    # a third of the force matrices under each A-B force, the same other pairs under each
+    assert np.array_equal(bramley.ab_force_index(codes), np.repeat([0, 1, 2], 7))
+    assert np.array_equal(codes[7:14] - 243, codes[:7])
+    assert np.array_equal(bramley.small_space(729).forces, bramley.space().forces)
+    # folded truths: the same A-B force and mass relation; a code in the subset maps to itself
+    full = bramley.conditions("train").conditions
+    space, folded = named_split("bramley2018:small:21", "train")
+    assert space.size == 63 and len(folded) == len(full) == 270
+    assert np.array_equal(folded.mass_index, full.mass_index)
+    assert np.array_equal(bramley.ab_force_index(codes[folded.force_index]),
+                          bramley.ab_force_index(full.force_index))
+    assert np.array_equal(bramley.fold_force_index(codes, 21), np.arange(21))
+    assert named_world("bramley2018:small:21") == bramley.WORLD
+    for bad in ("bramley2018:small:20", "bramley2018:small:0", "bramley2018:small:732"):
+        with pytest.raises(ValueError, match="multiple of 3"):
+            parse_hypotheses(bad)
+
+
 def test_conditions_and_answers_tables():
     test, train = bramley.conditions("test"), bramley.conditions("train")
     assert (len(test.conditions), len(train.conditions), len(bramley.conditions("all").conditions)) == (90, 270, 360)

@@ -532,6 +532,10 @@ def test_train_mouse_usage_errors(tmp_path, capsys):
         MousePPOConfig(num_envs=3)
     with pytest.raises(ValueError, match="task"):
         MousePPOConfig(task="mouse")
+    with pytest.raises(ValueError, match="different worlds"):  # trained in one, played in another
+        MousePPOConfig(hypotheses="bramley2018:small:21")
+    assert MousePPOConfig(hypotheses="bramley2018:small:21",
+                          eval_hypotheses="bramley2018").hypotheses == "bramley2018:small:21"
     from experiments import evaluate
     with pytest.raises(SystemExit) as e:  # a negative release distance, before anything runs
         evaluate.main(["--model", "scripted_mouse", "--task", "mass", "--near", "-1",

@@ -172,6 +172,11 @@ class MousePPOConfig:
             raise ValueError(f"task must be one of {TARGETS}, got {self.task!r}")
         parse_hypotheses(self.hypotheses)
         parse_hypotheses(self.eval_hypotheses)
+        if named_world(self.hypotheses) != named_world(self.eval_hypotheses):
+            raise ValueError(f"hypotheses {self.hypotheses!r} and eval_hypotheses "
+                             f"{self.eval_hypotheses!r} play in different worlds: a run is "
+                             f"evaluated in the world it trained in (e.g. eval_hypotheses="
+                             f"bramley2018 for a bramley2018 space)")
         object.__setattr__(self, "policy_layers", tuple(int(x) for x in self.policy_layers))
         object.__setattr__(self, "value_layers", tuple(int(x) for x in self.value_layers))
         for name in ("num_timesteps", "num_envs", "unroll_length", "batch_size",

@@ -34,7 +34,7 @@ import numpy as np
 import physim
 from experiments.lab.games import read_games
 from physim.gamelog import GameLog
-from physim.recorded import world_preset
+from experiments.replay_fidelity import world_of
 
 WINDOW = 10
 
@@ -49,11 +49,6 @@ def _replay(cfg, pos, vel, masses, forces, held, cursor):
     _, out = jax.lax.scan(body, physim.PuckState(pos=pos, vel=vel).with_solver_state(),
                           (held, cursor))
     return out
-
-
-def world_of(game: GameLog) -> physim.WorldConfig:
-    """The world a game was played in (its ``world`` preset: "paper" or "bramley2018")."""
-    return world_preset(game.world)[0]
 
 
 def window_errors(games: list[GameLog], window: int = WINDOW) -> np.ndarray:
