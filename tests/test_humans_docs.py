@@ -77,11 +77,21 @@ def test_people_and_agents_table_is_the_runs():
     mass_agents, force_agents = table["mass"]["agents"], table["force"]["agents"]
     belief, plan, rand = (force_agents[k] for k in ("belief", "planner", "random"))
     for k in ("bits_5s", "bits_10s"):
-        assert all(mass_agents["belief"][k] >= a[k] for a in mass_agents.values())
+        best = max(a[k] for a in mass_agents.values())
+        assert all(best - mass_agents[n][k] < 1e-3 for n in ("belief", "mouse_ppo")), k
         assert all(plan[k] >= a[k] for a in force_agents.values())
     assert all(belief["bits_30s"] >= a["bits_30s"] for a in force_agents.values())
-    assert (f"gathers the whole {mass_agents['belief']['bits_5s']:.2f} bits of the mass question "
-            f"by 5 s (the planner {mass_agents['planner']['bits_5s']:.2f} too)") in text
+    text1 = " ".join(DOC.split())
+    assert (f"seeds) and mouse PPO gather the whole {mass_agents['belief']['bits_5s']:.2f} bits of "
+            f"the mass question by 5 s (the planner {mass_agents['planner']['bits_5s']:.2f} "
+            f"too)") in text1
+    ppo, rnd, scr = (force_agents[k] for k in ("mouse_ppo", "mouse_random", "scripted"))
+    assert ppo["bits_30s"] < rnd["bits_30s"] and ppo["bits_10s"] > rnd["bits_10s"] - 0.05
+    assert (f"Mouse PPO is right in {ppo['accuracy']:.2f} of the force trials but gathers fewer "
+            f"bits there by 30 s than random mouse actions, {ppo['bits_30s']:.2f} against "
+            f"{rnd['bits_30s']:.2f} (by 10 s {ppo['bits_10s']:.2f} against {rnd['bits_10s']:.2f}; "
+            f"the scripted controller {scr['bits_30s']:.2f} by 30 s)") in text1
+    assert [a["seeds"] for a in (ppo, mass_agents["mouse_ppo"])] == [3, 3]
     assert (f"the planner gathers the most by 5 and 10 s ({plan['bits_5s']:.2f} and "
             f"{plan['bits_10s']:.2f} bits, against the belief agent's {belief['bits_5s']:.2f} and "
             f"{belief['bits_10s']:.2f} and random actions' {rand['bits_5s']:.2f} and "
@@ -182,7 +192,7 @@ def test_benchmark_planner_mix_and_information_rates_are_the_runs():
     assert f"launching ({f['launching']:.3f}, then knocking {f['knocking']:.3f})" in text
     best = c["best_mix_is_what_agents_do"]
     assert sorted(k for k, v in best["force"].items() if v["verdict"] == "holds") == \
-        ["planner", "random"]
+        ["mouse_ppo", "planner", "random"]
     assert best["force"]["belief"]["most_time_in"] == "knocking"
     assert all(v["verdict"] == "does not hold" for v in best["mass"].values())
 
@@ -201,3 +211,24 @@ def test_benchmark_grain_agreement_is_the_runs():
     assert (f"agree on {100 * own['mass']['primary']:.0f}% (mass) and "
             f"{100 * own['force']['primary']:.0f}% (force;") in text
     assert max(m["primary"], f["primary"]) < min(own["mass"]["primary"], own["force"]["primary"])
+
+
+def test_benchmark_mouse_ppo_claims_are_the_runs():
+    """What docs/humans.md says of mouse PPO's strategies on the two questions."""
+    d = json.loads((RESULTS / "benchmark_strategies.json").read_text())
+    c = d["claims"]
+    ms, en = c["mass_strategies_more_on_mass"], c["encroach_more_on_force"]
+    assert [k for k, v in ms.items() if v["verdict"] == "holds"] == ["mouse_ppo"]
+    assert en["mouse_ppo"]["verdict"] == "does not hold"
+    assert sum(e["mass"]["games"] for k, e in d["policies"].items() if k == "mouse_ppo") == 270
+    ev = d["policies"]["mouse_ppo"]["mass_vs_force"]["event_share"]
+    a, b = ms["mouse_ppo"], en["mouse_ppo"]
+    text = " ".join(DOC.split())
+    assert (f"it uses the mass strategies more on the mass question ({a['mass']:.2f} of its "
+            f"periods against {a['force']:.2f}, p = {a['p']:.2g}), knocking and shaking above all "
+            f"(periods in which each holds: knocking {ev['knocking']['mass']:.2f} on mass against "
+            f"{ev['knocking']['force']:.2f} on force, shaking {ev['shaking']['mass']:.2f} against "
+            f"{ev['shaking']['force']:.2f}), though it launches less there "
+            f"({ev['launching']['mass']:.2f} against {ev['launching']['force']:.2f})") in text
+    assert (f"it encroaches as little on force as on mass ({b['force']:.3f} against "
+            f"{b['mass']:.3f} of its periods, p = {b['p']:.2g})") in text
